@@ -20,7 +20,11 @@
 //! camber understeer added; without camber the plant, STD and the consistent MB agree.
 //! The checks: 3 % for every one of those pairs, the camber effect itself against MB's to
 //! one percentage point, and the published MB's two departures still there (when
-//! CommonRoad changes them, this test says so and MB becomes a direct target).
+//! CommonRoad changes them, this test says so and MB becomes a direct target), both as
+//! gains and as facts of its steady turn that need no sign convention: its body rolls
+//! out of the turn while the camber of that roll pushes the wheels towards the centre
+//! (camber thrust acts towards the side a wheel leans to), and its tyres' yaw moment
+//! about the whole car's centre of gravity is 2.4 % of the front axle's instead of zero.
 
 use std::process::Command;
 
@@ -336,6 +340,60 @@ fn plant_matches_commonroad_step_steer() {
          check reference.py's mb_unsprung_yaw and compare with MB directly",
         m5_0.yaw_rate_gain,
         m5_y0.yaw_rate_gain
+    );
+    // Why the published MB is not a direct target, in terms that need no sign
+    // convention (reference.py's steady_state_checks): in its steady 5 deg turn the body
+    // rolls out of the turn, yet the inclination it gives the wheels from that roll makes
+    // them push towards the centre, against the tyre's camber thrust; and its tyres'
+    // yaw moment about the whole car's centre of gravity is not zero.
+    let check = |model: &str| -> &Value {
+        reference["steady_state_checks"]
+            .as_array()
+            .expect("steady_state_checks")
+            .iter()
+            .find(|c| c["model"] == model && c["amplitude_deg"].as_f64() == Some(5.0))
+            .unwrap_or_else(|| panic!("no steady-state check of {model}"))
+    };
+    let (published, consistent) = (check("mb"), check("mb_consistent"));
+    let number = |c: &Value, key: &str| {
+        c[key]
+            .as_f64()
+            .unwrap_or_else(|| panic!("steady-state check has no {key}"))
+    };
+    let residual_share = number(published, "yaw_moment_residual_about_whole_car_cg_nm")
+        / number(published, "front_axle_yaw_moment_nm");
+    println!(
+        "MB steady turn at 5 deg: body rolls out of the turn {} (consistent {}); force of the roll's camber on the outer front wheel {:+.1} N (consistent {:+.1} N) for a lateral acceleration {:+.3} m/s^2; tyres' yaw moment about the whole car's centre of gravity {:+.1} N m = {:+.2} % of the front axle's",
+        published["body_rolls_out_of_the_turn"],
+        consistent["body_rolls_out_of_the_turn"],
+        number(published, "roll_camber_force_outer_front_n"),
+        number(consistent, "roll_camber_force_outer_front_n"),
+        number(published, "lateral_acceleration"),
+        number(published, "yaw_moment_residual_about_whole_car_cg_nm"),
+        100.0 * residual_share,
+    );
+    for (c, name) in [(published, "published MB"), (consistent, "MB consistent")] {
+        assert_eq!(
+            c["body_rolls_out_of_the_turn"],
+            Value::Bool(true),
+            "{name}: the body no longer rolls out of the turn: {c}"
+        );
+    }
+    assert_eq!(
+        published["roll_camber_pushes_towards_centre"],
+        Value::Bool(true),
+        "the published MB's wheels leaning out of the turn now push out of it: its camber \
+         sign is fixed, compare with MB directly ({published})"
+    );
+    assert_eq!(
+        consistent["roll_camber_pushes_towards_centre"],
+        Value::Bool(false),
+        "MB consistent's wheels leaning out of the turn push into it: {consistent}"
+    );
+    assert!(
+        residual_share > 0.01,
+        "the published MB's steady turn is now in yaw balance about the whole car's centre \
+         of gravity ({residual_share}): compare with MB directly"
     );
     // 100 deg: limit handling, against STD only.
     let s = ind(&std100);

@@ -37,6 +37,12 @@ places where the published MB differs from a consistent multi-body car:
   MB makes wheels leaning out of the turn push into it (+7 % gain at 5 deg instead of
   -6 %). mb_consistent negates gamma at the tyre calls.
 
+For the same amplitudes "steady_state_checks" reports, for the published MB and for
+mb_consistent, facts of the steady turn at the end of the step steer that need no sign
+convention (see steady_state_checks): whether the body rolls out of the turn, which way
+the camber of that roll makes the outer front wheel push, and the tyres' yaw moment
+about the whole car's centre of gravity.
+
 Usage: reference.py [AMPLITUDE_DEG ...]   (default: 5 100)
 """
 import contextlib
@@ -128,6 +134,96 @@ def run(model, amplitude_deg):
         return run_model(model, amplitude_deg)
 
 
+def wheel_loads(x, p):
+    """MB's vertical tyre forces (its own formula) by wheel name."""
+    def load(z_u, roll_u, track, side):
+        return (z_u + p.R_w * (math.cos(roll_u) - 1) + side * 0.5 * track * math.sin(roll_u)) * p.K_zt
+    return {
+        "LF": load(x[16], x[13], p.T_f, -1.0),
+        "RF": load(x[16], x[13], p.T_f, 1.0),
+        "LR": load(x[21], x[18], p.T_r, -1.0),
+        "RR": load(x[21], x[18], p.T_r, 1.0),
+    }
+
+
+def front_spring_deflections(x, p):
+    """MB's front suspension deflections (negative = compressed) by wheel name."""
+    common = (p.h_s - p.R_w + x[16] - x[11]) / math.cos(x[6]) - p.h_s + p.R_w + p.a * x[8]
+    return {
+        "LF": common + 0.5 * (x[6] - x[13]) * p.T_f,
+        "RF": common - 0.5 * (x[6] - x[13]) * p.T_f,
+    }
+
+
+def steady_state_checks(model, amplitude_deg):
+    """Facts about a steady turn of an MB variant that need no sign convention.
+
+    At the end of the step steer the car turns steadily. Which front wheel is the outer
+    one is read from the loads (the outer wheel carries more), which way the body leans
+    from the springs (the outer side is compressed when the body rolls out of the turn).
+    The part of every wheel's inclination that comes from the body roll (MB's x[6], the
+    same for all four wheels) is handed to the tyre alone, at zero slip: a wheel that
+    leans out of the turn with the body has to push out of the turn (camber thrust acts
+    towards the side the wheel top leans to). "pushes_towards_centre" compares that
+    force's sign with the lateral acceleration's.
+
+    The whole car's yaw balance: in a steady turn the tyres' yaw moment about the whole
+    car's centre of gravity is zero (the masses' centripetal forces have no moment
+    about it). MB's yaw equation balances the tyres' moment about the sprung mass's
+    centre instead (sumN = 0 when r' = 0), which sits x_cg = (m_uf a - m_ur b) / m from
+    the whole car's; the residual about the whole car's centre is then
+    -x_cg * sum(F_y) = -x_cg * m * a_y, reported next to the front axle's moment.
+    """
+    p = parameters_vehicle2()
+    p.steering.v_max = 10.0
+    p.steering.v_min = -10.0
+    f = vehicle_dynamics_mb if model == "mb" else mb_unsprung_yaw
+    x = init_mb([0.0, 0.0, 0.0, SPEED, 0.0, 0.0, 0.0], p)
+    amplitude = math.radians(amplitude_deg)
+    integral = held = 0.0
+    steps = int(round(DURATION / DT))
+    with iso_camber(model == "mb_consistent"):
+        for n in range(steps):
+            t = n * DT
+            speed = math.hypot(x[3], x[10])
+            if t < START - 1e-9:
+                error = SPEED - speed
+                held = KP * error + integral
+                integral += KI * error * DT
+            u = [steer_rate_road(t, amplitude), held]
+            x, _ = rk4(f, x, u, p)
+        dx = f(list(x), u, p)
+        tyre = mb_module.tireModel
+        loads = wheel_loads(x, p)
+        springs = front_spring_deflections(x, p)
+        outer, inner = ("LF", "RF") if loads["LF"] > loads["RF"] else ("RF", "LF")
+        roll_camber_force = tyre.formula_lateral(0.0, x[6], loads[outer], p.tire)[0]
+    ay = dx[10] + x[5] * x[3]
+    lateral_sum = (
+        p.m_s * (dx[10] + x[5] * x[3])
+        + p.m_uf * (dx[15] + x[5] * x[3])
+        + p.m_ur * (dx[20] + x[5] * x[3])
+    )
+    x_cg = (p.m_uf * p.a - p.m_ur * p.b) / p.m
+    front_axle_moment = p.m * ay * p.b / (p.a + p.b) * p.a
+    return {
+        "model": model,
+        "amplitude_deg": amplitude_deg,
+        "lateral_acceleration": ay,
+        "yaw_acceleration": dx[5],
+        "outer_front_wheel": outer,
+        "outer_minus_inner_front_spring_deflection_m": springs[outer] - springs[inner],
+        "body_rolls_out_of_the_turn": springs[outer] < springs[inner],
+        "roll_camber_force_outer_front_n": roll_camber_force,
+        "roll_camber_pushes_towards_centre": (roll_camber_force > 0) == (ay > 0),
+        "whole_car_cg_offset_m": x_cg,
+        "yaw_moment_residual_about_whole_car_cg_nm": -x_cg * lateral_sum
+        if model == "mb"
+        else None,
+        "front_axle_yaw_moment_nm": front_axle_moment,
+    }
+
+
 def run_model(model, amplitude_deg):
     p = parameters_vehicle2()
     p.steering.v_max = 10.0
@@ -198,6 +294,12 @@ def main():
     p = parameters_vehicle2()
     runs = [run(model, a) for a in amplitudes for model in ("std", "mb")]
     runs += [run(model, a) for a in amplitudes if a <= 10.0 for model in MB_VARIANTS]
+    checks = [
+        steady_state_checks(model, a)
+        for a in amplitudes
+        if a <= 10.0
+        for model in ("mb", "mb_consistent")
+    ]
     json.dump(
         {
             "dt": DT,
@@ -211,6 +313,7 @@ def main():
                 "speed": SPEED,
             },
             "runs": runs,
+            "steady_state_checks": checks,
         },
         sys.stdout,
     )
