@@ -1,5 +1,13 @@
 //! Shared helpers for the cross-crate integration tests; the tests themselves are the
 //! `[[test]]` targets listed in this crate's Cargo.toml.
+//!
+//! What several of them set up the same way lives here, in the modules below (files in
+//! `tests/support/`), so that a test file holds what it checks.
+
+#![deny(missing_docs)]
+
+#[path = "support/counting_alloc.rs"]
+pub mod counting_alloc;
 
 /// The workspace root, for test fixtures that live beside the crates.
 pub fn workspace_root() -> std::path::PathBuf {
