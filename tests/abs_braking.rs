@@ -5,9 +5,9 @@
 //! stops in a shorter distance (the Magic Formula tyre gives less force sliding than
 //! at its peak slip). `-- --nocapture` prints the numbers.
 
+use integration_tests::rig::rig_closed_loop;
 use rt_plant::ecu::AbsParams;
-use rt_plant::ecu::closed_loop::{self, ClosedLoopOptions, ClosedLoopRun};
-use rt_plant::ecu::wire::rig_dbc;
+use rt_plant::ecu::closed_loop::{ClosedLoopOptions, ClosedLoopRun};
 use rt_plant::{Maneuver, VehicleParams};
 
 const BRAKING: &str = r#"
@@ -29,14 +29,7 @@ fn run(abs: Option<AbsParams>) -> ClosedLoopRun {
         abs,
         ..ClosedLoopOptions::default()
     };
-    closed_loop::run(
-        &VehicleParams::default(),
-        &m,
-        &options,
-        &rig_dbc(),
-        "bench.dbc",
-    )
-    .expect("rig DBC")
+    rig_closed_loop(&VehicleParams::default(), &m, &options)
 }
 
 /// (distance from the start of braking to standstill [m], largest slip ratio while

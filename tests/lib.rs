@@ -8,6 +8,8 @@
 
 #[path = "support/counting_alloc.rs"]
 pub mod counting_alloc;
+#[path = "support/rig.rs"]
+pub mod rig;
 
 /// The workspace root, for test fixtures that live beside the crates.
 pub fn workspace_root() -> std::path::PathBuf {

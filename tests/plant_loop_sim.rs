@@ -12,14 +12,15 @@
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
-use can_port::{CanFrame, CanPort, NodeOptions, SimBus, SimClock, SimConfig, SimPort};
+use can_port::{CanFrame, CanPort, NodeOptions, SimClock, SimPort};
 use dbc::codec::DatabaseCodec;
 use integration_tests::counting_alloc::{CountingAllocator, allocations_during};
+use integration_tests::rig::{
+    bench_dbc_from_disk as rig_dbc, crc8_j1850_bitwise, rig_sim_bus, step_steer_plant_loop,
+};
 use rt_plant::Maneuver;
 use rt_plant::params::VehicleParams;
-use rt_plant::plant_loop::{
-    DEFAULT_MAP_TOML, LoopConfig, OverrunPolicy, PlantLoop, Record, RunSummary, map,
-};
+use rt_plant::plant_loop::{OverrunPolicy, PlantLoop, Record, RunSummary};
 use rt_plant::vehicle::Integrator;
 
 #[global_allocator]
@@ -28,11 +29,6 @@ static ALLOCATOR: CountingAllocator = CountingAllocator;
 // ---- The rig. ----
 
 const PERIOD: Duration = Duration::from_millis(1);
-
-fn rig_dbc() -> dbc::Dbc {
-    let path = integration_tests::workspace_root().join("deploy/rig/bench.dbc");
-    dbc::load(&path).expect("deploy/rig/bench.dbc loads").dbc
-}
 
 struct Rig {
     plant_loop: PlantLoop,
@@ -43,20 +39,9 @@ struct Rig {
 }
 
 fn rig(brakes_from_can: bool) -> Rig {
-    let dbc = rig_dbc();
-    let io = map::compile(DEFAULT_MAP_TOML, "plant-map.toml", &dbc, PERIOD).expect("map");
-    let config = LoopConfig {
-        period: PERIOD,
-        overrun: OverrunPolicy::Skip,
-        brakes_from_can,
-    };
-    let plant_loop = PlantLoop::new(
-        config,
-        io,
-        VehicleParams::default(),
-        &Maneuver::default_step_steer(),
-    );
-    let bus = SimBus::new(SimConfig::classic(500_000).unwrap());
+    let plant_loop =
+        step_steer_plant_loop(&rig_dbc(), PERIOD, OverrunPolicy::Skip, brakes_from_can);
+    let bus = rig_sim_bus();
     let plant = bus.add_node("plant");
     let recorder = bus.add_node_with(
         "recorder",
@@ -104,23 +89,6 @@ fn open_loop_run(periods: u64) -> (Vec<(Duration, CanFrame)>, Vec<Record>, RunSu
     let records: Vec<Record> = rx.iter().collect();
     let summary = r.plant_loop.summary(Some(r.plant.counters()));
     (drain(&mut r.recorder), records, summary)
-}
-
-/// CRC8 SAE J1850 bit by bit (poly 0x1D, init 0xFF, xor-out 0xFF), independent of
-/// can_port::e2e's table.
-fn crc8_j1850_bitwise(bytes: &[u8]) -> u8 {
-    let mut crc = 0xFFu8;
-    for &b in bytes {
-        crc ^= b;
-        for _ in 0..8 {
-            crc = if crc & 0x80 != 0 {
-                (crc << 1) ^ 0x1D
-            } else {
-                crc << 1
-            };
-        }
-    }
-    crc ^ 0xFF
 }
 
 /// The longest classic 8-byte frame with standard id on the wire at 500 kbit/s, worst

@@ -5,10 +5,10 @@
 //! increasing steer. Prints the table; `cargo test -p integration-tests --test
 //! vdc_fmvss126 -- --nocapture` shows it.
 
+use integration_tests::rig::rig_closed_loop;
 use rt_plant::VehicleParams;
-use rt_plant::ecu::closed_loop::{self, ClosedLoopOptions};
+use rt_plant::ecu::closed_loop::ClosedLoopOptions;
 use rt_plant::ecu::fmvss::{self, SwdResult};
-use rt_plant::ecu::wire::rig_dbc;
 use rt_plant::ecu::{AbsParams, VdcParams};
 
 fn run(params: &VehicleParams, a: f64, factor: f64, vdc: Option<VdcParams>) -> SwdResult {
@@ -18,7 +18,7 @@ fn run(params: &VehicleParams, a: f64, factor: f64, vdc: Option<VdcParams>) -> S
         abs: Some(AbsParams::default()),
         ..ClosedLoopOptions::default()
     };
-    let r = closed_loop::run(params, &m, &options, &rig_dbc(), "bench.dbc").expect("rig DBC");
+    let r = rig_closed_loop(params, &m, &options);
     fmvss::evaluate(&r.trace, &m, a).expect("a sine-with-dwell trace")
 }
 

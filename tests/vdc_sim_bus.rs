@@ -12,12 +12,16 @@
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
-use can_port::{CanPort, Clock, SimBus, SimClock, SimConfig};
-use rt_plant::ecu::closed_loop::{self, ClosedLoopOptions};
+use can_port::{CanPort, Clock, SimClock};
+use integration_tests::rig::{
+    assert_indicators_agree, print_indicators, rig_sim_bus, step_steer_closed_loop,
+    step_steer_plant_loop,
+};
+use rt_plant::ecu::closed_loop::ClosedLoopOptions;
 use rt_plant::ecu::wire::rig_dbc;
 use rt_plant::ecu::{VdcNode, VdcParams};
 use rt_plant::metrics::{self, PaperIndicators};
-use rt_plant::plant_loop::{DEFAULT_MAP_TOML, LoopConfig, OverrunPolicy, PlantLoop, Record, map};
+use rt_plant::plant_loop::{OverrunPolicy, Record};
 use rt_plant::trace::{Sample, Trace};
 use rt_plant::vehicle::{Input, Vehicle};
 use rt_plant::{Maneuver, VehicleParams};
@@ -28,15 +32,9 @@ const PERIOD: Duration = Duration::from_millis(1);
 /// and the number of VDC steps that intervened.
 fn run_on_sim_bus() -> (Vec<Record>, u64) {
     let dbc = rig_dbc();
-    let io = map::compile(DEFAULT_MAP_TOML, "plant-map.toml", &dbc, PERIOD).expect("map");
     let maneuver = Maneuver::default_step_steer();
-    let config = LoopConfig {
-        period: PERIOD,
-        overrun: OverrunPolicy::Warn,
-        brakes_from_can: true,
-    };
-    let mut plant = PlantLoop::new(config, io, VehicleParams::default(), &maneuver);
-    let bus = SimBus::new(SimConfig::classic(500_000).unwrap());
+    let mut plant = step_steer_plant_loop(&dbc, PERIOD, OverrunPolicy::Warn, true);
+    let bus = rig_sim_bus();
     let mut plant_port = bus.add_node("plant");
     let mut vdc_port = bus.add_node("vdc");
     let mut clock = SimClock::new(bus);
@@ -83,15 +81,6 @@ fn replay(records: &[Record]) -> Trace {
     trace
 }
 
-fn close(name: &str, a: f64, b: f64, scale: f64) {
-    let rel = (a - b).abs() / scale;
-    assert!(
-        rel <= 0.05,
-        "{name}: sim bus {a:.4} vs in-process {b:.4} differ by {:.1} % of {scale:.4}",
-        100.0 * rel
-    );
-}
-
 #[test]
 fn vdc_on_the_sim_bus_matches_the_in_process_closed_loop_and_is_deterministic() {
     let (records, interventions) = run_on_sim_bus();
@@ -102,51 +91,15 @@ fn vdc_on_the_sim_bus_matches_the_in_process_closed_loop_and_is_deterministic() 
         abs: None,
         ..ClosedLoopOptions::default()
     };
-    let direct = closed_loop::run(
-        &VehicleParams::default(),
-        &Maneuver::default_step_steer(),
-        &options,
-        &rig_dbc(),
-        "bench.dbc",
-    )
-    .expect("rig DBC");
+    let direct = step_steer_closed_loop(&options);
     let a: PaperIndicators = metrics::paper_indicators(&on_bus);
     let b = metrics::paper_indicators(&direct.trace);
-    println!("paper indicators          sim bus   in-process");
-    println!(
-        "  max yaw rate [deg/s] {:9.3} {:9.3}",
-        a.max_yaw_rate.to_degrees(),
-        b.max_yaw_rate.to_degrees()
+    print_indicators(
+        "paper's step steer, VDC node on the sim bus vs in-process",
+        ("sim bus", &a),
+        ("in-process", &b),
     );
-    println!(
-        "  max sideslip [deg]   {:9.3} {:9.3}",
-        a.max_sideslip.to_degrees(),
-        b.max_sideslip.to_degrees()
-    );
-    println!(
-        "  min sideslip [deg]   {:9.3} {:9.3}",
-        a.min_sideslip.to_degrees(),
-        b.min_sideslip.to_degrees()
-    );
-    println!(
-        "  max lat acc [m/s^2]  {:9.3} {:9.3}",
-        a.max_lateral_acceleration, b.max_lateral_acceleration
-    );
-    close(
-        "max yaw rate",
-        a.max_yaw_rate,
-        b.max_yaw_rate,
-        b.max_yaw_rate.abs(),
-    );
-    close(
-        "max lateral acceleration",
-        a.max_lateral_acceleration,
-        b.max_lateral_acceleration,
-        b.max_lateral_acceleration.abs(),
-    );
-    let peak = b.min_sideslip.abs().max(b.max_sideslip.abs());
-    close("min sideslip", a.min_sideslip, b.min_sideslip, peak);
-    close("max sideslip", a.max_sideslip, b.max_sideslip, peak);
+    assert_indicators_agree(("sim bus", &a), ("in-process", &b));
 
     let (again, _) = run_on_sim_bus();
     assert_eq!(records.len(), again.len());

@@ -12,12 +12,12 @@
 //!   the measured yaw rate (mode Fallback).
 
 use dbc::codec::MessageCodec;
-use rt_plant::ecu::closed_loop::{self, ClosedLoopOptions, ClosedLoopRun, Withhold};
+use integration_tests::rig::step_steer_closed_loop;
+use rt_plant::ecu::closed_loop::{ClosedLoopOptions, ClosedLoopRun, Withhold};
 use rt_plant::ecu::vdc::{SignalSet, VdcMode, VdcOutput};
 use rt_plant::ecu::wire::rig_dbc;
 use rt_plant::ecu::{AbsParams, VdcParams};
 use rt_plant::vehicle::GRAVITY;
-use rt_plant::{Maneuver, VehicleParams};
 
 const CUT_FROM: f64 = 1.3;
 const CUT_UNTIL: f64 = 1.6;
@@ -34,14 +34,7 @@ fn run_with_cut(raw_id: u32) -> ClosedLoopRun {
         }],
         ..ClosedLoopOptions::default()
     };
-    closed_loop::run(
-        &VehicleParams::default(),
-        &Maneuver::default_step_steer(),
-        &options,
-        &rig_dbc(),
-        "bench.dbc",
-    )
-    .expect("rig DBC")
+    step_steer_closed_loop(&options)
 }
 
 /// Walks the cut: the held value (read by `value`) stays the last one received until

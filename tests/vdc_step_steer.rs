@@ -4,12 +4,11 @@
 //! the ABS stays idle (nobody brakes hard enough to lock a wheel).
 //! `cargo test -p integration-tests --test vdc_step_steer -- --nocapture` prints them.
 
-use rt_plant::ecu::closed_loop::{self, ClosedLoopOptions, ClosedLoopRun};
+use integration_tests::rig::{print_indicators, step_steer_closed_loop};
+use rt_plant::ecu::closed_loop::{ClosedLoopOptions, ClosedLoopRun};
 use rt_plant::ecu::sensors::{ChannelParams, SensorParams};
-use rt_plant::ecu::wire::rig_dbc;
 use rt_plant::ecu::{AbsParams, VdcParams};
 use rt_plant::metrics::{self, PaperIndicators};
-use rt_plant::{Maneuver, VehicleParams};
 
 fn run(vdc: Option<VdcParams>) -> ClosedLoopRun {
     run_with(vdc, SensorParams::default())
@@ -22,14 +21,7 @@ fn run_with(vdc: Option<VdcParams>, sensors: SensorParams) -> ClosedLoopRun {
         sensors,
         ..ClosedLoopOptions::default()
     };
-    closed_loop::run(
-        &VehicleParams::default(),
-        &Maneuver::default_step_steer(),
-        &options,
-        &rig_dbc(),
-        "bench.dbc",
-    )
-    .expect("rig DBC")
+    step_steer_closed_loop(&options)
 }
 
 fn peak_sideslip(p: &PaperIndicators) -> f64 {
@@ -42,25 +34,10 @@ fn vdc_reduces_peak_sideslip_in_the_papers_step_steer() {
     let on = run(Some(VdcParams::default()));
     let a = metrics::paper_indicators(&off.trace);
     let b = metrics::paper_indicators(&on.trace);
-    println!("ISO 7401 step steer, 100 deg in 0.25 s at 100 km/h   VDC off    VDC on");
-    println!(
-        "  max yaw rate              [deg/s] {:9.3} {:9.3}",
-        a.max_yaw_rate.to_degrees(),
-        b.max_yaw_rate.to_degrees()
-    );
-    println!(
-        "  max sideslip              [deg]   {:9.3} {:9.3}",
-        a.max_sideslip.to_degrees(),
-        b.max_sideslip.to_degrees()
-    );
-    println!(
-        "  min sideslip              [deg]   {:9.3} {:9.3}",
-        a.min_sideslip.to_degrees(),
-        b.min_sideslip.to_degrees()
-    );
-    println!(
-        "  max lateral acceleration  [m/s^2] {:9.3} {:9.3}",
-        a.max_lateral_acceleration, b.max_lateral_acceleration
+    print_indicators(
+        "ISO 7401 step steer, 100 deg in 0.25 s at 100 km/h",
+        ("VDC off", &a),
+        ("VDC on", &b),
     );
     let interventions = on.ecu.iter().filter(|s| s.vdc.intervention).count();
     let peak_bar = on
