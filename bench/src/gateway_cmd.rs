@@ -24,7 +24,7 @@
 use std::cell::RefCell;
 use std::fs::File;
 use std::io::{BufWriter, Write};
-use std::os::fd::RawFd;
+use std::os::fd::{AsRawFd, RawFd};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::rc::Rc;
@@ -157,18 +157,9 @@ pub fn run(args: GatewayArgs) -> Result<ExitCode> {
         .map_err(|e| anyhow!("B1: {e}"))?;
     let b2 = SocketCanPort::open(&args.b2, &port_config, wall.epoch())
         .map_err(|e| anyhow!("B2: {e}"))?;
-    let fds = match wake {
-        WakeMode::Event => match (socket_fd_of(&args.b1), socket_fd_of(&args.b2)) {
-            (Some(a), Some(b)) => Some([a, b]),
-            _ => {
-                eprintln!(
-                    "warning: cannot find the CAN sockets' descriptors to wait on; polling every 100 us"
-                );
-                None
-            }
-        },
-        _ => None,
-    };
+    // Only ever passed to ppoll(2) (readiness, no reads), so the ports keep sole use of
+    // their sockets; `drive` owns the ports for as long as the clock waits on these.
+    let fds = [b1.as_raw_fd(), b2.as_raw_fd()];
 
     let stop = Arc::new(AtomicBool::new(false));
     {
@@ -219,19 +210,18 @@ pub fn run(args: GatewayArgs) -> Result<ExitCode> {
     let opts = DriveOptions {
         until,
         max_sleep: match wake {
-            WakeMode::Event if fds.is_some() => MAX_BLOCK,
-            WakeMode::Event => Duration::from_micros(100),
+            WakeMode::Event => MAX_BLOCK,
             WakeMode::Period(p) => p,
             WakeMode::Busy => Duration::ZERO,
         },
         stop: &stop,
-        readiness: match (wake, fds) {
-            (WakeMode::Event, Some(_)) => Some(Rc::new(Readiness::new())),
+        readiness: match wake {
+            WakeMode::Event => Some(Rc::new(Readiness::new())),
             _ => None,
         },
     };
-    let outcome = match (wake, fds) {
-        (WakeMode::Event, Some(fds)) => {
+    let outcome = match wake {
+        WakeMode::Event => {
             let mut clock = EventClock {
                 wall,
                 fds,
@@ -242,13 +232,13 @@ pub fn run(args: GatewayArgs) -> Result<ExitCode> {
                 b1, b2, start, &script, seed, config, &mut clock, &opts, &mut sink,
             )
         }
-        (WakeMode::Busy, _) => {
+        WakeMode::Busy => {
             let mut clock = BusyClock { wall };
             drive(
                 b1, b2, start, &script, seed, config, &mut clock, &opts, &mut sink,
             )
         }
-        _ => {
+        WakeMode::Period(_) => {
             let mut clock = wall;
             drive(
                 b1, b2, start, &script, seed, config, &mut clock, &opts, &mut sink,
@@ -542,26 +532,31 @@ impl Clock for EventClock {
         if deadline <= now {
             return;
         }
-        let wait = deadline - now;
-        let timeout = libc::timespec {
-            tv_sec: libc::time_t::try_from(wait.as_secs()).unwrap_or(libc::time_t::MAX),
-            tv_nsec: wait.subsec_nanos().into(),
-        };
-        let mut fds = self.fds.map(|fd| libc::pollfd {
-            fd,
-            events: libc::POLLIN,
-            revents: 0,
-        });
-        // SAFETY: `fds` is a valid array of two pollfd, `timeout` a valid timespec, and
-        // a null signal mask keeps the thread's. An error (EINTR) just ends the wait
-        // early; the caller steps and waits again.
-        let rc = unsafe { libc::ppoll(fds.as_mut_ptr(), 2, &timeout, core::ptr::null()) };
-        for (slot, fd) in self.readiness.0.iter().zip(&fds) {
-            // On an error (EINTR) nothing is known: read both. POLLERR and POLLHUP
-            // count as readable so the port reports what went wrong.
-            slot.set(rc < 0 || fd.revents != 0);
+        let ready = wait_readable(self.fds, deadline - now);
+        for (slot, ready) in self.readiness.0.iter().zip(ready) {
+            slot.set(ready);
         }
     }
+}
+
+/// Blocks in ppoll(2) until one of `fds` is readable or `wait` has passed; says which
+/// may be read. POLLERR and POLLHUP count as readable so the port reports what went
+/// wrong; on an error (EINTR) nothing is known, so both are. An early return only ends
+/// the wait early: the caller steps and waits again.
+fn wait_readable(fds: [RawFd; 2], wait: Duration) -> [bool; 2] {
+    let timeout = libc::timespec {
+        tv_sec: libc::time_t::try_from(wait.as_secs()).unwrap_or(libc::time_t::MAX),
+        tv_nsec: wait.subsec_nanos().into(),
+    };
+    let mut polled = fds.map(|fd| libc::pollfd {
+        fd,
+        events: libc::POLLIN,
+        revents: 0,
+    });
+    // SAFETY: `polled` is a valid array of two pollfd, `timeout` a valid timespec, and
+    // a null signal mask keeps the thread's.
+    let rc = unsafe { libc::ppoll(polled.as_mut_ptr(), 2, &timeout, core::ptr::null()) };
+    polled.map(|p| rc < 0 || p.revents != 0)
 }
 
 /// Mean cost of one clock reading and the kernel's clocksource: a slow clocksource
@@ -595,59 +590,6 @@ impl Clock for BusyClock {
     fn sleep_until(&mut self, _deadline: Duration) {
         std::hint::spin_loop();
     }
-}
-
-/// The descriptor of this process's CAN socket bound to `interface`.
-///
-/// `SocketCanPort` does not hand out its descriptor, so it is found by its binding:
-/// among the process's sockets, the AF_CAN one whose address names the interface. It is
-/// only ever passed to ppoll(2) (readiness, no reads), so the port keeps sole use of it.
-fn socket_fd_of(interface: &str) -> Option<RawFd> {
-    let name = std::ffi::CString::new(interface).ok()?;
-    // SAFETY: `name` is a valid NUL-terminated string.
-    let index = unsafe { libc::if_nametoindex(name.as_ptr()) };
-    if index == 0 {
-        return None;
-    }
-    let mut found = None;
-    for entry in std::fs::read_dir("/proc/self/fd").ok()?.flatten() {
-        let Some(fd) = entry
-            .file_name()
-            .to_str()
-            .and_then(|s| s.parse::<RawFd>().ok())
-        else {
-            continue;
-        };
-        let mut domain: libc::c_int = 0;
-        let mut len = core::mem::size_of::<libc::c_int>() as libc::socklen_t;
-        // SAFETY: `domain` and `len` are valid for the int option.
-        let rc = unsafe {
-            libc::getsockopt(
-                fd,
-                libc::SOL_SOCKET,
-                libc::SO_DOMAIN,
-                (&mut domain as *mut libc::c_int).cast(),
-                &mut len,
-            )
-        };
-        if rc != 0 || domain != libc::AF_CAN {
-            continue;
-        }
-        // SAFETY: sockaddr_can is plain data; all-zero is valid.
-        let mut addr: libc::sockaddr_can = unsafe { core::mem::zeroed() };
-        let mut len = core::mem::size_of::<libc::sockaddr_can>() as libc::socklen_t;
-        // SAFETY: `addr` has room for `len` bytes.
-        let rc = unsafe {
-            libc::getsockname(fd, (&mut addr as *mut libc::sockaddr_can).cast(), &mut len)
-        };
-        if rc == 0 && addr.can_ifindex == index as libc::c_int {
-            if found.is_some() {
-                return None; // two sockets on one interface: ambiguous
-            }
-            found = Some(fd);
-        }
-    }
-    found
 }
 
 /// Timer slack of 1 ns for this thread: the default 50 us would be added to every wait.
@@ -1596,6 +1538,45 @@ mod tests {
         assert!(readiness.0[1].get(), "maybe more: read again");
         assert!(gate.try_recv().unwrap().is_none());
         assert!(!readiness.0[1].get());
+    }
+
+    #[test]
+    fn the_event_clock_wakes_on_the_descriptor_that_becomes_readable() {
+        // Pipes stand in for the two CAN sockets: the wait only needs descriptors.
+        let (r1, w1) = std::io::pipe().unwrap();
+        let (r2, mut w2) = std::io::pipe().unwrap();
+        let readiness = Rc::new(Readiness::new());
+        let mut clock = EventClock {
+            wall: WallClock::new(),
+            fds: [r1.as_raw_fd(), r2.as_raw_fd()],
+            last_now: std::cell::Cell::new(Duration::ZERO),
+            readiness: Rc::clone(&readiness),
+        };
+        let ready = |r: &Readiness| [r.0[0].get(), r.0[1].get()];
+        // Nothing written: the wait runs to its deadline and reports both empty.
+        let t0 = clock.now();
+        clock.sleep_until(t0 + Duration::from_millis(20));
+        assert!(clock.wall.now() >= t0 + Duration::from_millis(20));
+        assert_eq!(ready(&readiness), [false, false]);
+        // A byte written to B2's pipe while the clock waits (deadline a minute away)
+        // ends the wait, and only B2 is reported readable.
+        let writer = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(50));
+            w2.write_all(b"x").unwrap();
+            w2
+        });
+        let t0 = clock.now();
+        clock.sleep_until(t0 + Duration::from_secs(60));
+        let waited = clock.wall.now() - t0;
+        let _w2 = writer.join().unwrap();
+        assert!(waited < Duration::from_secs(30), "woke after {waited:?}");
+        assert_eq!(ready(&readiness), [false, true]);
+        // A closed writer (POLLHUP) counts as readable: the port gets to report it.
+        drop(w1);
+        assert_eq!(
+            wait_readable(clock.fds, Duration::from_secs(60)),
+            [true, true]
+        );
     }
 
     #[test]

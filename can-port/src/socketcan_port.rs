@@ -14,6 +14,8 @@
 //!   (ENETDOWN / ENODEV / ENXIO). The port stays down (and says so on every call)
 //!   until the interface is up again; a removed interface never comes back to this
 //!   socket.
+//! - The socket is the port's [`AsFd`] / [`AsRawFd`], so a caller can block in
+//!   `poll(2)`/`ppoll(2)` until it is readable instead of polling `try_recv`.
 //!
 //! # Receive timestamps
 //!
@@ -34,6 +36,7 @@
 //! run starts, so this only matters in the first moments after the first port opens.
 
 use std::io;
+use std::os::fd::{AsFd, AsRawFd, BorrowedFd, RawFd};
 use std::time::Duration;
 
 use embedded_can::{Frame as _, Id};
@@ -147,10 +150,15 @@ enum Sock {
 
 impl Sock {
     fn raw_fd(&self) -> libc::c_int {
-        use std::os::fd::AsRawFd;
+        self.as_fd().as_raw_fd()
+    }
+}
+
+impl AsFd for Sock {
+    fn as_fd(&self) -> BorrowedFd<'_> {
         match self {
-            Sock::Classic(s) => s.as_raw_fd(),
-            Sock::Fd(s) => s.as_raw_fd(),
+            Sock::Classic(s) => s.as_fd(),
+            Sock::Fd(s) => s.as_fd(),
         }
     }
 }
@@ -546,6 +554,22 @@ impl SocketCanPort {
                 s.write_frame(&f)
             }
         })
+    }
+}
+
+/// The port's socket, for waiting on it (`poll`/`ppoll`/`epoll` readiness). Reading
+/// from or writing to it directly bypasses the port's counters, timestamps and link
+/// state; changing its flags (it is non-blocking) breaks `try_recv`/`try_send`.
+impl AsFd for SocketCanPort {
+    fn as_fd(&self) -> BorrowedFd<'_> {
+        self.sock.as_fd()
+    }
+}
+
+/// The raw descriptor of [`SocketCanPort::as_fd`]: valid while the port lives.
+impl AsRawFd for SocketCanPort {
+    fn as_raw_fd(&self) -> RawFd {
+        self.sock.raw_fd()
     }
 }
 
