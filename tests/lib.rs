@@ -6,10 +6,14 @@
 
 #![deny(missing_docs)]
 
+#[path = "support/candump.rs"]
+pub mod candump;
 #[path = "support/counting_alloc.rs"]
 pub mod counting_alloc;
 #[path = "support/rig.rs"]
 pub mod rig;
+#[path = "support/vcan.rs"]
+pub mod vcan;
 
 /// The workspace root, for test fixtures that live beside the crates.
 pub fn workspace_root() -> std::path::PathBuf {

@@ -11,37 +11,24 @@
 //! used.
 //!
 //! The plant runs at a 5 ms period here (the VM runs debug builds under TCG, about
-//! 1.4 ms per model step; see tests/vcan_plant.rs), so the in-process run uses 5 ms
-//! steps too. Built only with the `vcan-tests` feature; runs in deploy/vcan-vm.
+//! 1.4 ms per model step; see `integration_tests::vcan::PERIOD_US`), so the in-process
+//! run uses 5 ms steps too. Built only with the `vcan-tests` feature; runs in
+//! deploy/vcan-vm.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
+use integration_tests::rig::{assert_indicators_agree, print_indicators, rig_closed_loop};
+use integration_tests::vcan::{
+    MAX_STEP_GAP_S, PERIOD_US, assert_interfaces, bench_bin, first_undisturbed_run,
+};
 use rt_plant::ecu::VdcParams;
-use rt_plant::ecu::closed_loop::{self, ClosedLoopOptions};
-use rt_plant::ecu::wire::rig_dbc;
+use rt_plant::ecu::closed_loop::ClosedLoopOptions;
 use rt_plant::metrics::{self, PaperIndicators};
 use rt_plant::trace::{Sample, Trace};
 use rt_plant::vehicle::{Input, Vehicle};
 use rt_plant::{Maneuver, VehicleParams};
-
-const PERIOD_US: &str = "5000";
-
-fn bench_bin() -> PathBuf {
-    std::env::var_os("BENCH_BIN")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            panic!("BENCH_BIN is not set: run this test through `bash deploy/vcan-vm/run-tests`")
-        })
-}
-
-fn assert_vcan() {
-    assert!(
-        Path::new("/sys/class/net/vcan0").exists(),
-        "vcan0 is missing: run this test through `bash deploy/vcan-vm/run-tests`"
-    );
-}
 
 /// The plant's trace.csv replayed through the vehicle model.
 fn replay(trace_csv: &Path, params: &VehicleParams, speed: f64) -> Trace {
@@ -143,38 +130,10 @@ fn print_vdc_log(path: &Path) -> f64 {
     worst_gap.0
 }
 
-fn close(name: &str, a: f64, b: f64, scale: f64) {
-    let rel = (a - b).abs() / scale;
-    assert!(
-        rel <= 0.05,
-        "{name}: vcan {a:.4} vs in-process {b:.4} differ by {:.1} % of {scale:.4}",
-        100.0 * rel
-    );
-}
-
-/// The longest gap between two VDC steps (10 ms apart) for a run to count: beyond it
-/// the emulated guest stalled long enough for the VDC's 50 ms input diagnostics to
-/// fire, which no real bus would do, and the run is not a measurement of our code.
-const MAX_STEP_GAP_S: f64 = 0.040;
-
-/// Runs on vcan that the guest's stalls disturbed are repeated, up to this many in all.
-const ATTEMPTS: usize = 3;
-
 #[test]
 fn vdc_process_on_vcan_matches_the_in_process_closed_loop() {
-    assert_vcan();
-    for attempt in 1..=ATTEMPTS {
-        match run_and_compare(attempt) {
-            Ok(()) => return,
-            Err(gap) => println!(
-                "attempt {attempt}: the guest stalled the VDC for {:.1} ms (limit {:.1} ms); \
-                 the run does not count",
-                gap * 1e3,
-                MAX_STEP_GAP_S * 1e3
-            ),
-        }
-    }
-    panic!("every one of {ATTEMPTS} runs on vcan was disturbed by stalls of the emulated guest");
+    assert_interfaces(&["vcan0"]);
+    first_undisturbed_run(run_and_compare);
 }
 
 /// One run on vcan compared with the in-process run; `Err(gap)` when the guest
@@ -262,51 +221,19 @@ fn run_and_compare(attempt: usize) -> Result<(), f64> {
         abs: None,
         ..ClosedLoopOptions::default()
     };
-    let in_process =
-        closed_loop::run(&params, &maneuver, &options, &rig_dbc(), "bench.dbc").expect("rig DBC");
+    let in_process = rig_closed_loop(&params, &maneuver, &options);
     let a: PaperIndicators = metrics::paper_indicators(&on_can);
     let b = metrics::paper_indicators(&in_process.trace);
-    println!("paper indicators            vcan   in-process");
-    println!(
-        "  max yaw rate [deg/s]   {:9.3} {:9.3}",
-        a.max_yaw_rate.to_degrees(),
-        b.max_yaw_rate.to_degrees()
-    );
-    println!(
-        "  max sideslip [deg]     {:9.3} {:9.3}",
-        a.max_sideslip.to_degrees(),
-        b.max_sideslip.to_degrees()
-    );
-    println!(
-        "  min sideslip [deg]     {:9.3} {:9.3}",
-        a.min_sideslip.to_degrees(),
-        b.min_sideslip.to_degrees()
-    );
-    println!(
-        "  max lat acc [m/s^2]    {:9.3} {:9.3}",
-        a.max_lateral_acceleration, b.max_lateral_acceleration
+    print_indicators(
+        "paper's step steer, VDC and plant processes on vcan0 vs in-process",
+        ("vcan", &a),
+        ("in-process", &b),
     );
     let braked = on_can
         .samples
         .iter()
         .any(|s| s.input.brake_pa.iter().any(|&p| p > 1e5));
     assert!(braked, "the VDC never braked the plant over vcan");
-    close(
-        "max yaw rate",
-        a.max_yaw_rate,
-        b.max_yaw_rate,
-        b.max_yaw_rate.abs(),
-    );
-    close(
-        "max lateral acceleration",
-        a.max_lateral_acceleration,
-        b.max_lateral_acceleration,
-        b.max_lateral_acceleration.abs(),
-    );
-    // Sideslip: both against the peak magnitude (the positive lobe is a fraction of
-    // a degree, so 5 % of it alone would be below the DBC's resolution).
-    let peak = b.min_sideslip.abs().max(b.max_sideslip.abs());
-    close("min sideslip", a.min_sideslip, b.min_sideslip, peak);
-    close("max sideslip", a.max_sideslip, b.max_sideslip, peak);
+    assert_indicators_agree(("vcan", &a), ("in-process", &b));
     Ok(())
 }

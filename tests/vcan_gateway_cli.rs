@@ -15,6 +15,8 @@ use std::process::{Child, Command, ExitStatus};
 use std::time::{Duration, Instant};
 
 use can_port::{CanFrame, CanPort, Clock, SendError, SocketCanPort, WallClock};
+use integration_tests::candump::{Candump, LINGER, LoggedFrame, parse_frame};
+use integration_tests::vcan::bench_bin;
 
 /// SAS_Data, YRS_Data and WSS_Data of the bench DBC.
 const SAS: u32 = 0x0C2;
@@ -31,97 +33,18 @@ fn tag(id: u32) -> u8 {
     }
 }
 
-fn bench_bin() -> PathBuf {
-    std::env::var_os("BENCH_BIN")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            panic!("BENCH_BIN is not set: run this test through `bash deploy/vcan-vm/run-tests`")
-        })
-}
-
 fn tmp(name: &str) -> PathBuf {
     std::env::temp_dir().join(format!("vcan-gateway-cli-{name}"))
 }
 
-/// One frame as `candump -L` logged it.
-#[derive(Debug, Clone, PartialEq)]
-struct Logged {
-    /// CLOCK_REALTIME kernel receive stamp [s].
-    stamp: f64,
-    interface: String,
-    id: u32,
-    data: Vec<u8>,
+/// The sequence number a generated frame carries in bytes 1..3.
+fn seq(frame: &LoggedFrame) -> u16 {
+    u16::from_be_bytes([frame.data[1], frame.data[2]])
 }
 
-impl Logged {
-    fn seq(&self) -> u16 {
-        u16::from_be_bytes([self.data[1], self.data[2]])
-    }
-
-    fn candump(&self) -> String {
-        let hex: String = self.data.iter().map(|b| format!("{b:02X}")).collect();
-        format!("{:03X}#{hex}", self.id)
-    }
-}
-
-fn parse_hex(text: &str) -> Vec<u8> {
-    (0..text.len())
-        .step_by(2)
-        .map(|i| u8::from_str_radix(&text[i..i + 2], 16).expect("hex payload"))
-        .collect()
-}
-
-fn read_candump(path: &Path) -> Vec<Logged> {
-    let text = std::fs::read_to_string(path).expect("candump log");
-    text.lines()
-        .filter_map(|line| {
-            let mut words = line.split_whitespace();
-            let stamp = words.next()?.trim_matches(|c| c == '(' || c == ')');
-            let interface = words.next()?.to_string();
-            let (id, data) = words.next()?.split_once('#')?;
-            Some(Logged {
-                stamp: stamp.parse().ok()?,
-                interface,
-                id: u32::from_str_radix(id, 16).ok()?,
-                data: parse_hex(data),
-            })
-        })
-        .collect()
-}
-
-/// `candump -L vcan0 vcan1` into a file; killed (and waited for) when dropped.
-struct Dump {
-    child: Child,
-    path: PathBuf,
-}
-
-impl Dump {
-    fn start(name: &str) -> Dump {
-        let path = tmp(&format!("{name}.candump"));
-        let out = File::create(&path).unwrap();
-        let child = Command::new("candump")
-            .args(["-L", "vcan0", "vcan1"])
-            .stdout(out)
-            .spawn()
-            .unwrap_or_else(|e| panic!("cannot start candump (can-utils missing? {e})"));
-        // candump must be listening (and kernel stamping switched on) before frames flow.
-        std::thread::sleep(Duration::from_millis(300));
-        Dump { child, path }
-    }
-
-    fn finish(mut self) -> Vec<Logged> {
-        std::thread::sleep(Duration::from_millis(200));
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-        read_candump(&self.path)
-    }
-}
-
-impl Drop for Dump {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
+/// `candump -L vcan0 vcan1`, listening before the test's frames flow.
+fn start_dump() -> Candump {
+    Candump::start_listening(&["vcan0", "vcan1"])
 }
 
 /// A running `bench gateway`.
@@ -265,10 +188,13 @@ fn summary(path: &Path) -> serde_json::Value {
 }
 
 /// Frames of one interface by (id, sequence number), each with its count.
-fn by_seq<'a>(frames: &'a [Logged], interface: &str) -> BTreeMap<(u32, u16), Vec<&'a Logged>> {
-    let mut map: BTreeMap<(u32, u16), Vec<&Logged>> = BTreeMap::new();
+fn by_seq<'a>(
+    frames: &'a [LoggedFrame],
+    interface: &str,
+) -> BTreeMap<(u32, u16), Vec<&'a LoggedFrame>> {
+    let mut map: BTreeMap<(u32, u16), Vec<&LoggedFrame>> = BTreeMap::new();
     for f in frames.iter().filter(|f| f.interface == interface) {
-        map.entry((f.id, f.seq())).or_default().push(f);
+        map.entry((f.id, seq(f))).or_default().push(f);
     }
     map
 }
@@ -277,18 +203,16 @@ fn by_seq<'a>(frames: &'a [Logged], interface: &str) -> BTreeMap<(u32, u16), Vec
 /// kernel receive stamp of a frame candump also saw on vcan1, so their difference is the
 /// offset between the two time axes (the same for every record, up to the port's
 /// stamp conversion).
-fn offset_from_log(log: &[serde_json::Value], b2: &BTreeMap<(u32, u16), Vec<&Logged>>) -> f64 {
+fn offset_from_log(log: &[serde_json::Value], b2: &BTreeMap<(u32, u16), Vec<&LoggedFrame>>) -> f64 {
     let mut offsets: Vec<f64> = log
         .iter()
         .map(|r| {
-            let before = parse_hex(r["before"].as_str().unwrap().split_once('#').unwrap().1);
-            let id =
-                u32::from_str_radix(r["before"].as_str().unwrap().split_once('#').unwrap().0, 16)
-                    .unwrap();
+            let (id, before) =
+                parse_frame(r["before"].as_str().unwrap()).expect("the log's before is a frame");
             let seq = u16::from_be_bytes([before[1], before[2]]);
             let seen = &b2[&(id, seq)];
             assert_eq!(seen.len(), 1, "{id:X} seq {seq} sent once");
-            seen[0].stamp - r["time_s"].as_f64().unwrap()
+            seen[0].time - r["time_s"].as_f64().unwrap()
         })
         .collect();
     offsets.sort_by(|a, b| a.partial_cmp(b).unwrap());
@@ -313,7 +237,7 @@ fn a_c1_cut_drops_exactly_the_sensor_frames_inside_its_window() {
     );
     let log = tmp("cut.jsonl");
     let sum = tmp("cut.summary.json");
-    let dump = Dump::start("cut");
+    let dump = start_dump();
     let gw = GatewayProcess::start(
         "cut",
         &[
@@ -330,7 +254,7 @@ fn a_c1_cut_drops_exactly_the_sensor_frames_inside_its_window() {
     );
     play_sensors(Duration::from_millis(1500), Duration::ZERO);
     let done = gw.wait(Duration::from_secs(30));
-    let frames = dump.finish();
+    let frames = dump.finish(LINGER);
     assert!(done.status.success(), "{}\n{}", done.stdout, done.stderr);
     assert!(
         done.stdout.contains("ended by duration elapsed"),
@@ -376,7 +300,7 @@ fn a_c1_cut_drops_exactly_the_sensor_frames_inside_its_window() {
         } else {
             assert_eq!(b1[&(*id, *seq)][0].data, sent[0].data, "payload untouched");
         }
-        let t = sent[0].stamp - offset;
+        let t = sent[0].time - offset;
         if *id == WSS {
             assert_eq!(
                 arrived, 1,
@@ -402,7 +326,7 @@ fn a_c1_cut_drops_exactly_the_sensor_frames_inside_its_window() {
     // (frames within EDGE of its edges may fall either way).
     let sent_in_cut = b2
         .iter()
-        .filter(|((id, _), sent)| *id != WSS && (0.5..0.8).contains(&(sent[0].stamp - offset)))
+        .filter(|((id, _), sent)| *id != WSS && (0.5..0.8).contains(&(sent[0].time - offset)))
         .count();
     assert!(
         sent_in_cut >= 40,
@@ -440,7 +364,7 @@ fn a_bytes_fault_corrupts_the_payloads_on_vcan0_exactly_as_specified() {
          message = \"WSS_Data\"\naction = \"bytes\"\nop = \"xor\"\nbyte = 0\nvalue = 0xFF\n",
     );
     let log = tmp("bytes.jsonl");
-    let dump = Dump::start("bytes");
+    let dump = start_dump();
     let gw = GatewayProcess::start(
         "bytes",
         &[
@@ -454,7 +378,7 @@ fn a_bytes_fault_corrupts_the_payloads_on_vcan0_exactly_as_specified() {
     );
     play_sensors(Duration::from_millis(1000), Duration::ZERO);
     let done = gw.wait(Duration::from_secs(30));
-    let frames = dump.finish();
+    let frames = dump.finish(LINGER);
     assert!(done.status.success(), "{}\n{}", done.stdout, done.stderr);
     let b2 = by_seq(&frames, "vcan1");
     let b1 = by_seq(&frames, "vcan0");
@@ -502,7 +426,7 @@ fn start_on_a_frame_starts_script_time_at_its_arrival() {
     );
     let log = tmp("trigger.jsonl");
     let sum = tmp("trigger.summary.json");
-    let dump = Dump::start("trigger");
+    let dump = start_dump();
     let gw = GatewayProcess::start(
         "trigger",
         &[
@@ -520,11 +444,11 @@ fn start_on_a_frame_starts_script_time_at_its_arrival() {
     );
     play_sensors(Duration::from_millis(800), Duration::from_millis(300));
     let done = gw.wait(Duration::from_secs(30));
-    let frames = dump.finish();
+    let frames = dump.finish(LINGER);
     assert!(done.status.success(), "{}\n{}", done.stdout, done.stderr);
     let b2 = by_seq(&frames, "vcan1");
     let b1 = by_seq(&frames, "vcan0");
-    let first_sas = b2[&(SAS, 0)][0].stamp;
+    let first_sas = b2[&(SAS, 0)][0].time;
     let zero = summary(&sum)["script_zero_realtime_s"].as_f64().unwrap();
     assert!(
         (zero - first_sas).abs() < 0.001,
@@ -534,7 +458,7 @@ fn start_on_a_frame_starts_script_time_at_its_arrival() {
     // About 10 YRS frames in 0.1 s; counted against what vcan1 carried (see above).
     let yrs_in_cut = b2
         .iter()
-        .filter(|((id, _), sent)| *id == YRS && (0.1..0.2).contains(&(sent[0].stamp - first_sas)))
+        .filter(|((id, _), sent)| *id == YRS && (0.1..0.2).contains(&(sent[0].time - first_sas)))
         .count();
     assert!(
         yrs_in_cut >= 5,
@@ -548,7 +472,7 @@ fn start_on_a_frame_starts_script_time_at_its_arrival() {
     let offset = offset_from_log(&records, &b2);
     assert!((offset - first_sas).abs() < 0.001);
     for ((id, seq), sent) in &b2 {
-        let t = sent[0].stamp - first_sas;
+        let t = sent[0].time - first_sas;
         let arrived = b1.get(&(*id, *seq)).map_or(0, Vec::len);
         if *id == YRS && (0.1 + EDGE..0.2 - EDGE).contains(&t) {
             assert_eq!(arrived, 0, "YRS seq {seq} at t = {t:.4}");

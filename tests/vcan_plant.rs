@@ -2,39 +2,34 @@
 //! `candump -L vcan0` as an independent peer.
 //!
 //! The open-loop ISO 7401 step steer runs 3 s in wall time (at a 5 ms period, see
-//! [`PERIOD_US`]). From candump's log: only
+//! `integration_tests::vcan::PERIOD_US`). From candump's log: only
 //! the three sensor ids appear; each frame decodes (DBC codec) to the values the run's
 //! trace.csv gives for the period it was sent in (matched in order, and the times
 //! agree within a tolerance); mean and median intervals per message are within 1 ms of
 //! the DBC's GenMsgCycleTime (p99 is printed: TCG is slow); counters count 0..14 and
-//! wrap; checksums verify with a CRC written here. Then the same maneuver in virtual
-//! time (`--sim`) gives the same sensor values at the same periods.
+//! wrap; checksums verify with a bitwise CRC of the test crate's own. Then the same
+//! maneuver in virtual time (`--sim`) gives the same sensor values at the same periods.
+//!
+//! The host running the VM is shared, so the guest also stalls for tens to hundreds of
+//! ms at times: the run keeps the default skip policy (periods already passed are
+//! integrated without I/O, frames stay on the grid), and the test asserts on the
+//! median of all intervals and the mean of those one cycle apart on the grid
+//! (printing the rest).
 //!
 //! Built only with the `vcan-tests` feature; runs in the VM of deploy/vcan-vm.
 
 use std::collections::HashMap;
-use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::sync::{Arc, Mutex};
+use std::path::Path;
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use dbc::codec::DatabaseCodec;
+use integration_tests::candump::{Candump, LINGER, LoggedFrame, parse_candump_log, send_until};
+use integration_tests::rig::{bench_dbc_from_disk, crc8_j1850_bitwise};
+use integration_tests::vcan::{PERIOD_US, bench_bin};
 
-const WAIT: Duration = Duration::from_secs(20);
+/// Sent until candump shows it: its socket is bound then.
 const MARKER_ID: u32 = 0x7FF;
-
-/// The loop period in the VM: 5 ms, not the default 1 ms. The VM runs the debug build
-/// of `bench` under TCG (no KVM), where one model step costs about 1.4 ms (measured:
-/// `bench rig plant --sim --duration 1` takes 1.39 s in the guest, 0.11 s for the
-/// release build), so a 1 kHz loop cannot keep up there; 5 ms divides both cycle
-/// times (10, 20 ms). The host running the VM is shared, so the guest also stalls for
-/// tens to hundreds of ms at times: the run keeps the default skip policy (periods
-/// already passed are integrated without I/O, frames stay on the grid), and the test
-/// asserts on the median of all intervals and the mean of those one cycle apart on the
-/// grid (printing the rest). The 1 kHz
-/// timing is measured on the host (tests/bench/loop-latency).
-const PERIOD_US: &str = "5000";
 
 /// (id, message, cycle [ms], trace column, checksum data id)
 const MESSAGES: [(u32, &str, f64, &str, Option<u16>); 3] = [
@@ -42,117 +37,6 @@ const MESSAGES: [(u32, &str, f64, &str, Option<u16>); 3] = [
     (0x130, "YRS_Data", 10.0, "tx_YRS_Data", Some(304)),
     (0x1A0, "WSS_Data", 20.0, "tx_WSS_Data", None),
 ];
-
-fn bench_bin() -> PathBuf {
-    std::env::var_os("BENCH_BIN")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            panic!("BENCH_BIN is not set: run this test through `bash deploy/vcan-vm/run-tests`")
-        })
-}
-
-#[derive(Debug, Clone)]
-struct Logged {
-    time: f64,
-    id: u32,
-    data: Vec<u8>,
-}
-
-/// `(1797147073.002640) vcan0 0C2#0011223344556677` → frame; `None` otherwise.
-fn parse_candump_line(line: &str) -> Option<Logged> {
-    let mut words = line.split_whitespace();
-    let stamp = words.next()?.strip_prefix('(')?.strip_suffix(')')?;
-    let time: f64 = stamp.parse().ok()?;
-    let _interface = words.next()?;
-    let (id_hex, data_hex) = words.next()?.split_once('#')?;
-    let id = u32::from_str_radix(id_hex, 16).ok()?;
-    if data_hex.len() % 2 != 0 {
-        return None;
-    }
-    let data = (0..data_hex.len())
-        .step_by(2)
-        .map(|i| u8::from_str_radix(&data_hex[i..i + 2], 16).ok())
-        .collect::<Option<Vec<u8>>>()?;
-    Some(Logged { time, id, data })
-}
-
-struct Dump {
-    child: Child,
-    lines: Arc<Mutex<Vec<String>>>,
-    reader: Option<std::thread::JoinHandle<()>>,
-}
-
-impl Dump {
-    fn start(interface: &str) -> Dump {
-        let mut child = Command::new("candump")
-            .args(["-L", interface])
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .unwrap_or_else(|e| panic!("cannot start candump (can-utils missing? {e})"));
-        let stdout = child.stdout.take().expect("piped stdout");
-        let lines = Arc::new(Mutex::new(Vec::new()));
-        let sink = Arc::clone(&lines);
-        let reader = std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines() {
-                let Ok(line) = line else { break };
-                sink.lock().expect("line buffer").push(line);
-            }
-        });
-        Dump {
-            child,
-            lines,
-            reader: Some(reader),
-        }
-    }
-
-    fn frames(&self) -> Vec<Logged> {
-        self.lines
-            .lock()
-            .expect("line buffer")
-            .iter()
-            .map(|l| parse_candump_line(l).unwrap_or_else(|| panic!("candump printed {l:?}")))
-            .collect()
-    }
-
-    /// Sends a marker frame until candump shows it: its socket is bound then.
-    fn wait_ready(&self, interface: &str) {
-        let start = Instant::now();
-        loop {
-            let status = Command::new("cansend")
-                .args([interface, &format!("{MARKER_ID:03X}#01")])
-                .status()
-                .expect("cansend runs");
-            assert!(status.success(), "cansend failed");
-            std::thread::sleep(Duration::from_millis(100));
-            if self.frames().iter().any(|f| f.id == MARKER_ID) {
-                return;
-            }
-            assert!(
-                start.elapsed() < WAIT,
-                "candump never showed the marker frame"
-            );
-        }
-    }
-
-    fn finish(mut self) -> Vec<Logged> {
-        // candump flushes each line, so killing it loses nothing already printed.
-        std::thread::sleep(Duration::from_millis(200));
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-        if let Some(r) = self.reader.take() {
-            r.join().expect("candump reader");
-        }
-        self.frames()
-    }
-}
-
-impl Drop for Dump {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
 
 /// A CSV file as header → column index and rows of fields.
 struct Csv {
@@ -195,21 +79,6 @@ impl Csv {
         let c = self.col(tx);
         self.rows.iter().filter(|r| !r[c].is_empty()).collect()
     }
-}
-
-fn crc8_j1850_bitwise(bytes: &[u8]) -> u8 {
-    let mut crc = 0xFFu8;
-    for &b in bytes {
-        crc ^= b;
-        for _ in 0..8 {
-            crc = if crc & 0x80 != 0 {
-                (crc << 1) ^ 0x1D
-            } else {
-                crc << 1
-            };
-        }
-    }
-    crc ^ 0xFF
 }
 
 fn run_bench(args: &[&str]) {
@@ -270,16 +139,17 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
 
 #[test]
 fn plant_on_vcan_sends_the_models_values_on_the_dbc_cycles() {
-    let dbc_path = integration_tests::workspace_root().join("deploy/rig/bench.dbc");
-    let dbc = dbc::load(&dbc_path).expect("bench.dbc").dbc;
+    let dbc = bench_dbc_from_disk();
     let codec = DatabaseCodec::new(&dbc);
     let can_dir = Path::new("/tmp/vcan_plant_can");
     let sim_dir = Path::new("/tmp/vcan_plant_sim");
     let _ = std::fs::remove_dir_all(can_dir);
     let _ = std::fs::remove_dir_all(sim_dir);
 
-    let dump = Dump::start("vcan0");
-    dump.wait_ready("vcan0");
+    let dump = Candump::start(&["vcan0"]);
+    send_until("vcan0", &format!("{MARKER_ID:03X}#01"), || {
+        dump.saw(MARKER_ID)
+    });
     run_bench(&[
         "rig",
         "plant",
@@ -292,8 +162,8 @@ fn plant_on_vcan_sends_the_models_values_on_the_dbc_cycles() {
         "--out",
         can_dir.to_str().unwrap(),
     ]);
-    let logged: Vec<Logged> = dump
-        .finish()
+    let logged: Vec<LoggedFrame> = dump
+        .finish(LINGER)
         .into_iter()
         .filter(|f| f.id != MARKER_ID)
         .collect();
@@ -322,7 +192,7 @@ fn plant_on_vcan_sends_the_models_values_on_the_dbc_cycles() {
         );
     }
     for (id, name, cycle_ms, column, data_id) in MESSAGES {
-        let frames: Vec<&Logged> = logged.iter().filter(|f| f.id == id).collect();
+        let frames: Vec<&LoggedFrame> = logged.iter().filter(|f| f.id == id).collect();
         let rows = trace.sent_rows(column);
         assert_eq!(
             frames.len(),
@@ -473,20 +343,19 @@ fn plant_on_vcan_sends_the_models_values_on_the_dbc_cycles() {
     }
     println!("vcan vs sim: {compared} periods compared, largest difference {worst:e}");
     // And the frames: the sim's frames.log, decoded, at the same periods.
-    let sim_frames: Vec<Logged> = std::fs::read_to_string(sim_dir.join("frames.log"))
-        .expect("frames.log")
-        .lines()
-        .map(|l| parse_candump_line(l).unwrap_or_else(|| panic!("frames.log line {l:?}")))
-        .collect();
+    let sim_frames: Vec<LoggedFrame> = parse_candump_log(
+        &std::fs::read_to_string(sim_dir.join("frames.log")).expect("frames.log"),
+        "frames.log",
+    );
     for (id, name, _, column, _) in MESSAGES {
         let m = codec.by_name(name).unwrap();
-        let sim_of: HashMap<String, &Logged> = sim
+        let sim_of: HashMap<String, &LoggedFrame> = sim
             .sent_rows(column)
             .into_iter()
             .map(|r| r[0].clone())
             .zip(sim_frames.iter().filter(|f| f.id == id))
             .collect();
-        let can_frames: Vec<&Logged> = logged.iter().filter(|f| f.id == id).collect();
+        let can_frames: Vec<&LoggedFrame> = logged.iter().filter(|f| f.id == id).collect();
         // A due point the vcan run served late (after a skip) has no sim frame in the
         // same period; those frames were checked against the trace above.
         let mut same_period = 0;

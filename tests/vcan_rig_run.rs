@@ -11,37 +11,15 @@
 //! diagnostics may fire, and the run is repeated (up to 3 runs); the test fails when
 //! none is undisturbed. Built only with the `vcan-tests` feature; runs in deploy/vcan-vm.
 
-use std::fs::File;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command};
-use std::time::Duration;
+use std::process::Command;
 
+use integration_tests::candump::{Candump, LINGER};
+use integration_tests::rig::assert_within_5_percent;
+use integration_tests::vcan::{
+    MAX_STEP_GAP_S, PERIOD_US, assert_interfaces, bench_bin, first_undisturbed_run,
+};
 use serde_json::Value;
-
-const PERIOD_US: &str = "5000";
-
-/// The longest gap between two VDC steps for a run to count (see the module docs).
-const MAX_STEP_GAP_S: f64 = 0.040;
-
-/// Runs on vcan, disturbed ones repeated, in all.
-const ATTEMPTS: usize = 3;
-
-fn bench_bin() -> PathBuf {
-    std::env::var_os("BENCH_BIN")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            panic!("BENCH_BIN is not set: run this test through `bash deploy/vcan-vm/run-tests`")
-        })
-}
-
-fn assert_vcan() {
-    for iface in ["vcan0", "vcan1"] {
-        assert!(
-            Path::new("/sys/class/net").join(iface).exists(),
-            "{iface} is missing: run this test through `bash deploy/vcan-vm/run-tests`"
-        );
-    }
-}
 
 fn tmp(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("vcan_rig_run_{name}"));
@@ -78,56 +56,19 @@ fn f(v: &Value, path: &[&str]) -> f64 {
         .unwrap_or_else(|| panic!("summary.json has no {}: {v}", path.join(".")))
 }
 
-/// `candump -L vcan0` into a file; killed (and waited for) when dropped.
-struct Dump {
-    child: Child,
-    path: PathBuf,
-}
-
-impl Dump {
-    fn start(path: PathBuf) -> Dump {
-        let out = File::create(&path).unwrap();
-        let child = Command::new("candump")
-            .args(["-L", "vcan0"])
-            .stdout(out)
-            .spawn()
-            .unwrap_or_else(|e| panic!("cannot start candump (can-utils missing? {e})"));
-        // candump must be listening before frames flow.
-        std::thread::sleep(Duration::from_millis(300));
-        Dump { child, path }
-    }
-
-    /// Frames per id seen: (SAS_Data, YRS_Data, WSS_Data, VDC_BrakeRequest).
-    fn finish(mut self) -> [u64; 4] {
-        std::thread::sleep(Duration::from_millis(200));
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-        let text = std::fs::read_to_string(&self.path).expect("candump log");
-        let mut counts = [0u64; 4];
-        for line in text.lines() {
-            let Some(frame) = line.split_whitespace().nth(2) else {
-                continue;
-            };
-            let Some((id, _)) = frame.split_once('#') else {
-                continue;
-            };
-            match u32::from_str_radix(id, 16) {
-                Ok(0x0C2) => counts[0] += 1,
-                Ok(0x130) => counts[1] += 1,
-                Ok(0x1A0) => counts[2] += 1,
-                Ok(0x220) => counts[3] += 1,
-                _ => {}
-            }
+/// Frames per id in a candump log: (SAS_Data, YRS_Data, WSS_Data, VDC_BrakeRequest).
+fn count_by_id(dump: Candump) -> [u64; 4] {
+    let mut counts = [0u64; 4];
+    for frame in dump.finish(LINGER) {
+        match frame.id {
+            0x0C2 => counts[0] += 1,
+            0x130 => counts[1] += 1,
+            0x1A0 => counts[2] += 1,
+            0x220 => counts[3] += 1,
+            _ => {}
         }
-        counts
     }
-}
-
-impl Drop for Dump {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
+    counts
 }
 
 const INDICATORS: [&str; 4] = [
@@ -139,20 +80,9 @@ const INDICATORS: [&str; 4] = [
 
 #[test]
 fn rig_run_on_vcan_forwards_and_matches_the_simulated_rig() {
-    assert_vcan();
+    assert_interfaces(&["vcan0", "vcan1"]);
     let (_, sim) = bench_run(&["--sim"], &tmp("sim"));
-    for attempt in 1..=ATTEMPTS {
-        match run_and_compare(attempt, &sim) {
-            Ok(()) => return,
-            Err(gap) => println!(
-                "attempt {attempt}: the guest stalled the VDC for {:.1} ms (limit {:.1} ms); \
-                 the run does not count",
-                gap * 1e3,
-                MAX_STEP_GAP_S * 1e3
-            ),
-        }
-    }
-    panic!("every one of {ATTEMPTS} runs on vcan was disturbed by stalls of the emulated guest");
+    first_undisturbed_run(|attempt| run_and_compare(attempt, &sim));
 }
 
 /// One run on vcan against the simulated one; `Err(gap)` when the guest stalled the
@@ -160,9 +90,10 @@ fn rig_run_on_vcan_forwards_and_matches_the_simulated_rig() {
 fn run_and_compare(attempt: usize, sim: &Value) -> Result<(), f64> {
     let dir = tmp(&format!("can_{attempt}"));
     std::fs::create_dir_all(&dir).unwrap();
-    let dump = Dump::start(dir.join("vcan0.candump"));
+    // candump must be listening before frames flow.
+    let dump = Candump::start_listening(&["vcan0"]);
     let (_, can) = bench_run(&["--b1", "vcan0", "--b2", "vcan1"], &dir.join("out"));
-    let [sas, yrs, wss, brake] = dump.finish();
+    let [sas, yrs, wss, brake] = count_by_id(dump);
     println!(
         "candump vcan0: SAS_Data {sas}, YRS_Data {yrs}, WSS_Data {wss}, VDC_BrakeRequest {brake}"
     );
@@ -214,12 +145,7 @@ fn run_and_compare(attempt: usize, sim: &Value) -> Result<(), f64> {
         } else {
             b.abs()
         };
-        let rel = (a - b).abs() / scale;
-        assert!(
-            rel <= 0.05,
-            "{k}: vcan {a:.4} vs sim {b:.4} differ by {:.1} % of {scale:.4}",
-            100.0 * rel
-        );
+        assert_within_5_percent(k, ("vcan", a), ("sim", b), scale);
     }
     assert!(
         f(&can, &["vdc", "interventions"]) > 0.0,
