@@ -32,7 +32,13 @@ fn reference_raw(signal: &Signal, data: &[u8]) -> Option<RawValue> {
     let v = bits.iter().fold(0u64, |acc, &b| {
         (acc << 1) | u64::from((data[(b / 8) as usize] >> (b % 8)) & 1)
     });
-    Some(match signal.value_type {
+    Some(raw_from_bits(signal, v))
+}
+
+/// The raw value of `signal` whose `signal.size` bits, read as an unsigned number,
+/// are `v`: sign-extended or reinterpreted as a float by its value type.
+fn raw_from_bits(signal: &Signal, v: u64) -> RawValue {
+    match signal.value_type {
         ValueType::Unsigned => RawValue::Unsigned(v),
         ValueType::Signed => {
             let shift = 64 - signal.size;
@@ -40,7 +46,7 @@ fn reference_raw(signal: &Signal, data: &[u8]) -> Option<RawValue> {
         }
         ValueType::Float32 => RawValue::Float(f64::from(f32::from_bits(v as u32))),
         ValueType::Float64 => RawValue::Float(f64::from_bits(v)),
-    })
+    }
 }
 
 struct Rng(u64);
@@ -141,15 +147,7 @@ fn corpus_decodes_match_bit_walk_and_round_trip() {
                     (1 << signal.size) - 1
                 };
                 let v = rng.next() & mask;
-                let raw = match signal.value_type {
-                    ValueType::Unsigned => RawValue::Unsigned(v),
-                    ValueType::Signed => {
-                        let shift = 64 - signal.size;
-                        RawValue::Signed(((v << shift) as i64) >> shift)
-                    }
-                    ValueType::Float32 => RawValue::Float(f64::from(f32::from_bits(v as u32))),
-                    ValueType::Float64 => RawValue::Float(f64::from_bits(v)),
-                };
+                let raw = raw_from_bits(signal, v);
                 if raw.as_f64().is_nan() {
                     continue;
                 }

@@ -42,11 +42,6 @@ fn seq(frame: &LoggedFrame) -> u16 {
     u16::from_be_bytes([frame.data[1], frame.data[2]])
 }
 
-/// `candump -L vcan0 vcan1`, listening before the test's frames flow.
-fn start_dump() -> Candump {
-    Candump::start_listening(&["vcan0", "vcan1"])
-}
-
 /// A running `bench gateway`.
 struct GatewayProcess {
     child: Child,
@@ -168,6 +163,26 @@ fn play_sensors(length: Duration, sas_from: Duration) {
     }
 }
 
+/// Runs `bench gateway --b1 vcan0 --b2 vcan1 ARGS` (files named after `name`) while
+/// the sensors play for `length` (SAS_Data from `sas_from` on), watched by
+/// `candump -L vcan0 vcan1`; fails the test unless the gateway exits successfully.
+/// Returns how it ended and every frame candump saw on either interface.
+fn watched_run(
+    name: &str,
+    args: &[&str],
+    length: Duration,
+    sas_from: Duration,
+) -> (Finished, Vec<LoggedFrame>) {
+    // candump must be listening (and kernel stamping switched on) before frames flow.
+    let dump = Candump::start_listening(&["vcan0", "vcan1"]);
+    let gw = GatewayProcess::start(name, args);
+    play_sensors(length, sas_from);
+    let done = gw.wait(Duration::from_secs(30));
+    let frames = dump.finish(LINGER);
+    assert!(done.status.success(), "{}\n{}", done.stdout, done.stderr);
+    (done, frames)
+}
+
 /// One JSONL fault-log line.
 fn read_log(path: &Path) -> Vec<serde_json::Value> {
     let file = File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
@@ -237,8 +252,7 @@ fn a_c1_cut_drops_exactly_the_sensor_frames_inside_its_window() {
     );
     let log = tmp("cut.jsonl");
     let sum = tmp("cut.summary.json");
-    let dump = start_dump();
-    let gw = GatewayProcess::start(
+    let (done, frames) = watched_run(
         "cut",
         &[
             "--script",
@@ -251,11 +265,9 @@ fn a_c1_cut_drops_exactly_the_sensor_frames_inside_its_window() {
             "--summary",
             sum.to_str().unwrap(),
         ],
+        Duration::from_millis(1500),
+        Duration::ZERO,
     );
-    play_sensors(Duration::from_millis(1500), Duration::ZERO);
-    let done = gw.wait(Duration::from_secs(30));
-    let frames = dump.finish(LINGER);
-    assert!(done.status.success(), "{}\n{}", done.stdout, done.stderr);
     assert!(
         done.stdout.contains("ended by duration elapsed"),
         "{}",
@@ -364,8 +376,7 @@ fn a_bytes_fault_corrupts_the_payloads_on_vcan0_exactly_as_specified() {
          message = \"WSS_Data\"\naction = \"bytes\"\nop = \"xor\"\nbyte = 0\nvalue = 0xFF\n",
     );
     let log = tmp("bytes.jsonl");
-    let dump = start_dump();
-    let gw = GatewayProcess::start(
+    let (_, frames) = watched_run(
         "bytes",
         &[
             "--script",
@@ -375,11 +386,9 @@ fn a_bytes_fault_corrupts_the_payloads_on_vcan0_exactly_as_specified() {
             "--log",
             log.to_str().unwrap(),
         ],
+        Duration::from_millis(1000),
+        Duration::ZERO,
     );
-    play_sensors(Duration::from_millis(1000), Duration::ZERO);
-    let done = gw.wait(Duration::from_secs(30));
-    let frames = dump.finish(LINGER);
-    assert!(done.status.success(), "{}\n{}", done.stdout, done.stderr);
     let b2 = by_seq(&frames, "vcan1");
     let b1 = by_seq(&frames, "vcan0");
     let records = read_log(&log);
@@ -426,8 +435,7 @@ fn start_on_a_frame_starts_script_time_at_its_arrival() {
     );
     let log = tmp("trigger.jsonl");
     let sum = tmp("trigger.summary.json");
-    let dump = start_dump();
-    let gw = GatewayProcess::start(
+    let (_, frames) = watched_run(
         "trigger",
         &[
             "--script",
@@ -441,11 +449,9 @@ fn start_on_a_frame_starts_script_time_at_its_arrival() {
             "--summary",
             sum.to_str().unwrap(),
         ],
+        Duration::from_millis(800),
+        Duration::from_millis(300),
     );
-    play_sensors(Duration::from_millis(800), Duration::from_millis(300));
-    let done = gw.wait(Duration::from_secs(30));
-    let frames = dump.finish(LINGER);
-    assert!(done.status.success(), "{}\n{}", done.stdout, done.stderr);
     let b2 = by_seq(&frames, "vcan1");
     let b1 = by_seq(&frames, "vcan0");
     let first_sas = b2[&(SAS, 0)][0].time;

@@ -90,34 +90,17 @@ pub fn print_indicators(
 ) {
     println!("{title}");
     println!("  {:<34}{left:>9} {right:>9}", "");
-    let rows = [
-        (
-            "max yaw rate",
-            "[deg/s]",
-            a.max_yaw_rate.to_degrees(),
-            b.max_yaw_rate.to_degrees(),
-        ),
-        (
-            "max sideslip",
-            "[deg]",
-            a.max_sideslip.to_degrees(),
-            b.max_sideslip.to_degrees(),
-        ),
-        (
-            "min sideslip",
-            "[deg]",
-            a.min_sideslip.to_degrees(),
-            b.min_sideslip.to_degrees(),
-        ),
-        (
-            "max lateral acceleration",
-            "[m/s^2]",
-            a.max_lateral_acceleration,
-            b.max_lateral_acceleration,
-        ),
+    type Indicator = fn(&PaperIndicators) -> f64;
+    let rows: [(&str, &str, Indicator); 4] = [
+        ("max yaw rate", "[deg/s]", |p| p.max_yaw_rate.to_degrees()),
+        ("max sideslip", "[deg]", |p| p.max_sideslip.to_degrees()),
+        ("min sideslip", "[deg]", |p| p.min_sideslip.to_degrees()),
+        ("max lateral acceleration", "[m/s^2]", |p| {
+            p.max_lateral_acceleration
+        }),
     ];
-    for (name, unit, x, y) in rows {
-        println!("  {name:<26}{unit:<8}{x:9.3} {y:9.3}");
+    for (name, unit, value) in rows {
+        println!("  {name:<26}{unit:<8}{:9.3} {:9.3}", value(a), value(b));
     }
 }
 
