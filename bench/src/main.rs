@@ -5,6 +5,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+#[path = "campaign/mod.rs"]
 mod campaign_cmd;
 mod dbc_cmd;
 mod ecu_cmd;

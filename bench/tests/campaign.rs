@@ -1,14 +1,28 @@
-//! `bench campaign`, run as the binary on a small grid: 3 start times inside the step
-//! steer's ramp (1.0, 1.05, 1.1 s; the steer starts at 1.0 s) x 4 durations (0.01,
-//! 0.04, 0.07, 0.1 s) of the C1 cut (YRS_Data and SAS_Data dropped B2->B1).
+//! `bench campaign`, run as the binary on small grids.
 //!
+//! The C1 cut (YRS_Data and SAS_Data dropped B2->B1) on 3 start times inside the step
+//! steer's ramp (1.0, 1.05, 1.1 s; the steer starts at 1.0 s) x 4 durations (0.01,
+//! 0.04, 0.07, 0.1 s):
 //! - The fault-free row has the indicators `bench run --sim` prints in summary.json.
 //! - At every start the 0.1 s cut deviates more (largest loss over the four
 //!   indicators) than the 0.01 s one; no 0.01 s cut raises a warning, some 0.1 s does.
-//! - `--threads 1` and `--threads 2` write the same results.csv bytes.
+//! - `--threads 1` and `--threads 2` write the same bytes in every file (summary.json
+//!   but for its timing and thread count).
+//! - Each loss map has one cell per grid point, holding that fault's loss in
+//!   results.csv; each SVG heatmap is well-formed XML with one classed cell per point.
+//! - The terminal names the worst faults (largest loss first) and the survivors.
 //! - `--limit` runs only the first faults.
+//!
+//! Other actions through the same template:
+//! - A C1 delay: the loss grows with the delay swept by the grid (0.01 .. 0.1 s).
+//! - `loss` with probability 0 changes nothing (zero loss, nothing dropped); 0.5 drops.
+//! - A frozen YRS alive counter: nothing is dropped, the VDC rejects the frames.
+//!
+//! Errors and interruption:
 //! - Ctrl-C (SIGINT) writes the finished runs in fault order, marked partial, exit 130.
-//! - A campaign file with an unknown key or an unknown message fails with file:line:col.
+//! - An unknown key, an unknown message, a bad step, a bad action parameter (in the
+//!   template or swept by the grid) fail with file:line:col.
+//! - The progress line shows only when asked for (stderr is not a terminal here).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -114,13 +128,189 @@ fn largest_loss(row: &[(String, String)]) -> f64 {
         .fold(0.0, f64::max)
 }
 
+/// Every output file but summary.json, by name.
+fn output_files(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
+        .expect("out dir")
+        .map(|e| e.expect("dir entry").path())
+        .filter(|p| p.file_name().is_some_and(|n| n != "summary.json"))
+        .map(|p| {
+            (
+                p.file_name().unwrap().to_string_lossy().into_owned(),
+                std::fs::read(&p).expect("read output"),
+            )
+        })
+        .collect();
+    files.sort();
+    files
+}
+
+/// summary.json without what may differ between equal runs (timing, thread count).
+fn summary_without_timing(dir: &Path) -> Value {
+    let mut v: Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join("summary.json")).expect("summary.json"),
+    )
+    .expect("JSON");
+    for key in ["wall_time_s", "runs_per_s", "threads"] {
+        v.as_object_mut().expect("object").remove(key);
+    }
+    v
+}
+
+/// A loss map CSV: (x values, y values, cells[y][x]).
+type Matrix = (Vec<String>, Vec<String>, Vec<Vec<Option<f64>>>);
+
+fn read_map(path: &Path) -> Matrix {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{path:?}: {e}"));
+    let mut lines = text.lines();
+    let header: Vec<String> = lines
+        .next()
+        .expect("map header")
+        .split(',')
+        .map(str::to_string)
+        .collect();
+    let xs = header[1..].to_vec();
+    let mut ys = Vec::new();
+    let mut cells = Vec::new();
+    for l in lines {
+        let c: Vec<&str> = l.split(',').collect();
+        assert_eq!(c.len(), header.len(), "ragged map row: {l}");
+        ys.push(c[0].to_string());
+        cells.push(
+            c[1..]
+                .iter()
+                .map(|v| (!v.is_empty()).then(|| v.parse::<f64>().expect("map cell")))
+                .collect(),
+        );
+    }
+    (xs, ys, cells)
+}
+
+/// Checks that `text` is one well-formed XML element (tags nest and close, attributes
+/// are quoted, `&` starts a known entity, no stray `<`); returns the element names seen.
+fn check_xml(text: &str) -> Vec<String> {
+    fn check_entities(s: &str, at: &str) {
+        let mut rest = s;
+        while let Some(i) = rest.find('&') {
+            let tail = &rest[i + 1..];
+            let end = tail
+                .find(';')
+                .unwrap_or_else(|| panic!("unterminated entity in {at}"));
+            let name = &tail[..end];
+            let known = ["amp", "lt", "gt", "quot", "apos"].contains(&name)
+                || name.strip_prefix('#').is_some_and(|n| {
+                    n.strip_prefix('x').map_or_else(
+                        || n.parse::<u32>().is_ok(),
+                        |h| u32::from_str_radix(h, 16).is_ok(),
+                    )
+                });
+            assert!(known, "unknown entity &{name}; in {at}");
+            rest = &tail[end + 1..];
+        }
+        assert!(!s.contains('<'), "stray '<' in {at}");
+    }
+    let mut stack: Vec<String> = Vec::new();
+    let mut names = Vec::new();
+    let mut rest = text.trim();
+    let mut roots = 0;
+    while !rest.is_empty() {
+        let Some(lt) = rest.find('<') else {
+            assert!(!stack.is_empty(), "text outside the root: {rest:.40}");
+            check_entities(rest, "text");
+            break;
+        };
+        let (content, tail) = rest.split_at(lt);
+        if !content.trim().is_empty() {
+            assert!(!stack.is_empty(), "text outside the root: {content:.40}");
+        }
+        check_entities(content, "text");
+        let gt = tail.find('>').expect("unclosed tag");
+        let tag = &tail[1..gt];
+        rest = &tail[gt + 1..];
+        if let Some(name) = tag.strip_prefix('/') {
+            let open = stack
+                .pop()
+                .unwrap_or_else(|| panic!("</{name}> without a start"));
+            assert_eq!(open, name.trim(), "</{name}> closes <{open}>");
+            continue;
+        }
+        let self_closing = tag.ends_with('/');
+        let body = tag.trim_end_matches('/');
+        let name_end = body.find(char::is_whitespace).unwrap_or(body.len());
+        let name = &body[..name_end];
+        assert!(
+            !name.is_empty()
+                && name
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || "-_:.".contains(c)),
+            "bad element name {name:?}"
+        );
+        // Attributes: name="value" pairs, each name once.
+        let mut attrs = body[name_end..].trim();
+        let mut seen = Vec::new();
+        while !attrs.is_empty() {
+            let eq = attrs
+                .find('=')
+                .unwrap_or_else(|| panic!("attribute without value in <{name}>"));
+            let attr = attrs[..eq].trim();
+            assert!(
+                !attr.is_empty() && !attr.contains(char::is_whitespace),
+                "bad attribute {attr:?}"
+            );
+            assert!(!seen.contains(&attr), "attribute {attr} twice in <{name}>");
+            seen.push(attr);
+            let after = attrs[eq + 1..].trim_start();
+            let quote = after.chars().next().expect("attribute value");
+            assert!(
+                quote == '"' || quote == '\'',
+                "unquoted attribute {attr} in <{name}>"
+            );
+            let close = after[1..]
+                .find(quote)
+                .expect("unterminated attribute value");
+            check_entities(&after[1..1 + close], "an attribute");
+            attrs = after[close + 2..].trim_start();
+        }
+        if stack.is_empty() {
+            roots += 1;
+        }
+        names.push(name.to_string());
+        if !self_closing {
+            stack.push(name.to_string());
+        }
+    }
+    assert!(stack.is_empty(), "unclosed elements: {stack:?}");
+    assert_eq!(roots, 1, "one root element");
+    names
+}
+
 #[test]
-fn small_campaign_reference_deviations_and_thread_independence() {
+fn xml_checker_refuses_broken_xml() {
+    assert_eq!(
+        check_xml("<svg a=\"1\"><g><title>x &amp; y</title></g></svg>").len(),
+        3
+    );
+    for broken in [
+        "<svg><g></svg>",
+        "<svg a=1></svg>",
+        "<svg><title>a & b</title></svg>",
+        "<svg></svg><svg></svg>",
+        "<svg a=\"1\" a=\"2\"></svg>",
+    ] {
+        assert!(
+            std::panic::catch_unwind(|| check_xml(broken)).is_err(),
+            "accepted {broken}"
+        );
+    }
+}
+
+#[test]
+fn small_campaign_reference_deviations_maps_and_thread_independence() {
     let dir = temp_dir("small");
     let file = write_campaign(&dir, SMALL);
     let out1 = dir.join("t1");
     let out2 = dir.join("t2");
-    ok(&[
+    let run1 = ok(&[
         "campaign",
         &file,
         "--threads",
@@ -128,27 +318,63 @@ fn small_campaign_reference_deviations_and_thread_independence() {
         "--out",
         out1.to_str().unwrap(),
     ]);
-    let stdout = ok(&[
+    let run2 = ok(&[
         "campaign",
         &file,
         "--threads",
         "2",
         "--out",
         out2.to_str().unwrap(),
-    ])
-    .stdout;
-    let stdout = String::from_utf8_lossy(&stdout);
+    ]);
+    let stdout = String::from_utf8_lossy(&run2.stdout).into_owned();
+    let without_timing = |s: &str| -> String {
+        s.lines()
+            .filter(|l| !l.starts_with("wall time") && !l.starts_with("files in"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
+    assert_eq!(
+        without_timing(&String::from_utf8_lossy(&run1.stdout)),
+        without_timing(&stdout),
+        "the printed tables differ between --threads 1 and 2"
+    );
     assert!(
         stdout.contains("Table 1") && stdout.contains("Table 2"),
         "{stdout}"
     );
-
-    let (text1, rows) = read_rows(&out1);
-    let (text2, _) = read_rows(&out2);
-    assert_eq!(
-        text1, text2,
-        "results.csv differs between --threads 1 and 2"
+    // Not a terminal, no --progress: no progress line.
+    let stderr = String::from_utf8_lossy(&run2.stderr);
+    assert!(
+        !stderr.contains("runs/s"),
+        "progress without a terminal: {stderr}"
     );
+
+    // Same bytes whatever the thread count.
+    let files1 = output_files(&out1);
+    let files2 = output_files(&out2);
+    let names: Vec<&str> = files1.iter().map(|(n, _)| n.as_str()).collect();
+    for expected in [
+        "results.csv",
+        "tables.txt",
+        "loss_map_max_yaw_rate.csv",
+        "loss_map_max_yaw_rate.svg",
+        "loss_map_max_sideslip.csv",
+        "loss_map_max_sideslip.svg",
+        "loss_map_min_sideslip.csv",
+        "loss_map_min_sideslip.svg",
+        "loss_map_max_lateral_acceleration.csv",
+        "loss_map_max_lateral_acceleration.svg",
+    ] {
+        assert!(names.contains(&expected), "no {expected} in {names:?}");
+    }
+    assert_eq!(files1.len(), files2.len());
+    for ((n1, b1), (n2, b2)) in files1.iter().zip(&files2) {
+        assert_eq!(n1, n2);
+        assert!(b1 == b2, "{n1} differs between --threads 1 and 2");
+    }
+    assert_eq!(summary_without_timing(&out1), summary_without_timing(&out2));
+
+    let (_, rows) = read_rows(&out1);
     assert_eq!(rows.len(), 1 + 12, "reference + 3 x 4 faults");
 
     // The fault-free row against `bench run --sim`.
@@ -207,47 +433,287 @@ fn small_campaign_reference_deviations_and_thread_independence() {
     }
     assert!(warned_long > 0, "no 0.1 s cut raised a warning");
 
-    // --limit: the first faults only, same rows.
+    // Loss maps: x = start (3), y = duration (4), each cell the fault's loss.
+    for (key, loss_col) in [
+        ("max_yaw_rate", "max_yaw_rate_loss_pct"),
+        ("max_sideslip", "max_sideslip_loss_pct"),
+        ("min_sideslip", "min_sideslip_loss_pct"),
+        (
+            "max_lateral_acceleration",
+            "max_lateral_acceleration_loss_pct",
+        ),
+    ] {
+        let (xs, ys, cells) = read_map(&out1.join(format!("loss_map_{key}.csv")));
+        assert_eq!(xs, ["1.000", "1.050", "1.100"], "{key} map columns");
+        assert_eq!(ys, ["0.010", "0.040", "0.070", "0.100"], "{key} map rows");
+        assert_eq!(cells.iter().map(Vec::len).sum::<usize>(), 12);
+        for r in faults {
+            let x = xs.iter().position(|v| v == cell(r, "start_s")).unwrap();
+            let y = ys.iter().position(|v| v == cell(r, "duration_s")).unwrap();
+            let in_map = cells[y][x].expect("every cell ran");
+            assert!(
+                (in_map - num(r, loss_col)).abs() < 1e-6,
+                "{key} map cell ({x}, {y}) = {in_map}, results.csv {}",
+                num(r, loss_col)
+            );
+        }
+        let svg = std::fs::read_to_string(out1.join(format!("loss_map_{key}.svg"))).unwrap();
+        let elements = check_xml(&svg);
+        assert_eq!(elements[0], "svg");
+        let classed = svg.matches("class=\"cell ").count();
+        assert_eq!(classed, 12, "{key} heatmap cells");
+        // Each cell's class agrees with the flags in results.csv.
+        let warn_col = loss_col.replace("loss_pct", "warning");
+        let err_col = loss_col.replace("loss_pct", "error");
+        let expected_warnings = faults
+            .iter()
+            .filter(|r| cell(r, &warn_col) == "1" && cell(r, &err_col) == "0")
+            .count();
+        assert_eq!(
+            svg.matches("class=\"cell warning\"").count(),
+            expected_warnings,
+            "{key} warning cells"
+        );
+        assert_eq!(
+            svg.matches("<title>").count(),
+            12 + 1,
+            "{key}: one tooltip per cell and the document title"
+        );
+    }
+
+    // The terminal's worst faults: the largest loss first; survivors counted.
+    let mut by_loss: Vec<(f64, &str)> = faults
+        .iter()
+        .map(|r| {
+            let worst = LOSS_COLUMNS
+                .iter()
+                .map(|k| num(r, k))
+                .fold(f64::NEG_INFINITY, f64::max);
+            (worst, cell(r, "fault"))
+        })
+        .collect();
+    by_loss.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let listed: Vec<&str> = stdout
+        .lines()
+        .skip_while(|l| !l.starts_with("Worst faults"))
+        .skip(1)
+        .take_while(|l| l.starts_with("  #"))
+        .collect();
+    assert_eq!(listed.len(), 5, "{stdout}");
+    assert!(
+        listed[0].starts_with(&format!("  #{:<5} ", by_loss[0].1)),
+        "worst fault is #{} ({} %), printed: {}",
+        by_loss[0].1,
+        by_loss[0].0,
+        listed[0]
+    );
+    assert!(
+        listed[0].contains(&format!("{:+.2} %", by_loss[0].0)),
+        "{}",
+        listed[0]
+    );
+    let survivors = faults.iter().filter(|r| cell(r, "error") == "0").count();
+    assert!(
+        stdout.contains(&format!("Survived: {survivors} of 12 faults")),
+        "{stdout}"
+    );
+
+    // --limit: the first faults only, same rows; --progress always shows progress.
     let out3 = dir.join("limit");
-    ok(&[
+    let limited_run = ok(&[
         "campaign",
         &file,
         "--limit",
         "5",
+        "--progress",
+        "always",
         "--out",
         out3.to_str().unwrap(),
     ]);
+    let stderr = String::from_utf8_lossy(&limited_run.stderr);
+    assert!(
+        stderr.contains("5/5 runs") && stderr.contains("runs/s") && stderr.contains("ETA"),
+        "{stderr}"
+    );
     let (_, limited) = read_rows(&out3);
     assert_eq!(limited.len(), 1 + 5);
     assert_eq!(limited[..], rows[..6]);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+const DELAY: &str = r#"name = "test_delay"
+maneuver = "iso7401_step"
+
+[fault]
+name = "c1_delay"
+direction = "B2->B1"
+messages = ["YRS_Data", "SAS_Data"]
+action = "delay"
+
+[grid]
+start = 1.0
+duration = 0.5
+delay = [0.01, 0.03, 0.06, 0.1]
+"#;
+
+#[test]
+fn delay_campaign_loses_more_with_a_longer_delay() {
+    let dir = temp_dir("delay");
+    let file = write_campaign(&dir, DELAY);
+    let out = dir.join("o");
+    ok(&["campaign", &file, "--out", out.to_str().unwrap()]);
+    let (_, rows) = read_rows(&out);
+    assert_eq!(rows.len(), 1 + 4);
+    let faults = &rows[1..];
+    let delays: Vec<&str> = faults.iter().map(|r| cell(r, "delay")).collect();
+    assert_eq!(delays, ["0.01", "0.03", "0.06", "0.1"]);
+    // Delayed, not dropped.
+    for r in faults {
+        assert_eq!(num(r, "dropped_b2_b1"), 0.0);
+    }
+    let yaw: Vec<f64> = faults
+        .iter()
+        .map(|r| num(r, "max_yaw_rate_loss_pct"))
+        .collect();
+    assert!(
+        yaw.windows(2).all(|w| w[1] > w[0]),
+        "yaw-rate loss does not grow with the delay: {yaw:?}"
+    );
+    assert!(yaw[0] > 0.0 && yaw[3] > yaw[0] + 5.0, "{yaw:?}");
+    // Beyond the VDC's sensor timeout the VDC runs degraded, longer for longer delays.
+    let degraded: Vec<f64> = faults
+        .iter()
+        .map(|r| num(r, "vdc_degraded_steps"))
+        .collect();
+    assert_eq!(degraded[0], 0.0, "{degraded:?}");
+    assert!(degraded[3] > degraded[2], "{degraded:?}");
+    // One swept axis: the map is one row (the fixed start) of four delays.
+    let (xs, ys, cells) = read_map(&out.join("loss_map_max_yaw_rate.csv"));
+    assert_eq!(xs, delays);
+    assert_eq!(ys, ["1.000"]);
+    assert_eq!(cells[0].len(), 4);
+    let summary = summary_without_timing(&out);
+    assert_eq!(summary["action"], "delay");
+    assert_eq!(summary["parameter"], "delay");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn zero_probability_loss_changes_nothing_and_a_frozen_counter_is_rejected() {
+    let dir = temp_dir("zero");
+    let loss = r#"name = "test_loss"
+[fault]
+direction = "B2->B1"
+messages = ["YRS_Data", "SAS_Data"]
+action = "loss"
+[grid]
+start = 1.0
+duration = 0.3
+probability = [0.0, 0.5]
+"#;
+    let file = write_campaign(&dir, loss);
+    let out = dir.join("loss");
+    ok(&["campaign", &file, "--out", out.to_str().unwrap()]);
+    let (_, rows) = read_rows(&out);
+    assert_eq!(rows.len(), 1 + 2);
+    let (reference, none, half) = (&rows[0], &rows[1], &rows[2]);
+    assert_eq!(cell(none, "probability"), "0.0");
+    for k in LOSS_COLUMNS {
+        assert_eq!(num(none, k), 0.0, "{k} with probability 0");
+    }
+    for k in ["max_yaw_rate_deg_s", "min_sideslip_deg"] {
+        assert_eq!(cell(none, k), cell(reference, k), "{k}");
+    }
+    assert_eq!(num(none, "dropped_b2_b1"), 0.0);
+    assert_eq!(cell(none, "warnings"), "0");
+    assert!(
+        num(half, "dropped_b2_b1") > 10.0,
+        "probability 0.5 dropped too few"
+    );
+    assert!(largest_loss(half) > 0.0);
+
+    let freeze = r#"name = "test_freeze"
+[fault]
+direction = "B2->B1"
+messages = ["YRS_Data"]
+action = "counter_freeze"
+counter = "YRS_AliveCounter"
+[grid]
+start = 1.2
+duration = [0.02, 0.2]
+"#;
+    let file = write_campaign(&dir, freeze);
+    let out = dir.join("freeze");
+    ok(&["campaign", &file, "--out", out.to_str().unwrap()]);
+    let (_, rows) = read_rows(&out);
+    assert_eq!(rows.len(), 1 + 2);
+    let long = &rows[2];
+    assert_eq!(num(long, "dropped_b2_b1"), 0.0, "the gateway forwards them");
+    assert!(
+        num(long, "vdc_degraded_steps") > 0.0,
+        "the VDC accepted frames with a frozen counter"
+    );
+    assert!(largest_loss(long) > largest_loss(&rows[1]));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn bad_campaign_files_name_file_line_and_column() {
     let dir = temp_dir("bad");
-    let unknown_key = SMALL.replace("seed = 0", "seed = 0\nspeed = 3");
-    let file = write_campaign(&dir, &unknown_key);
-    let out = bench(&["campaign", &file, "--out", dir.join("o").to_str().unwrap()]);
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let fails = |text: &str| {
+        let file = write_campaign(&dir, text);
+        let out = bench(&["campaign", &file, "--out", dir.join("o").to_str().unwrap()]);
+        assert!(!out.status.success(), "accepted:\n{text}");
+        assert!(!dir.join("o").exists(), "files written for a bad campaign");
+        (file, String::from_utf8_lossy(&out.stderr).into_owned())
+    };
+
+    let (file, err) = fails(&SMALL.replace("seed = 0", "seed = 0\nspeed = 3"));
     assert!(err.contains(&format!("{file}:4:1:")), "{err}");
     assert!(err.contains("speed"), "{err}");
 
-    let unknown_message = SMALL.replace("\"SAS_Data\"", "\"NoSuchMessage\"");
-    let file = write_campaign(&dir, &unknown_message);
-    let out = bench(&["campaign", &file, "--out", dir.join("o").to_str().unwrap()]);
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains(&format!("{file}:7:12:")), "{err}");
+    // The message name itself, inside the array.
+    let (file, err) = fails(&SMALL.replace("\"SAS_Data\"", "\"NoSuchMessage\""));
+    assert!(err.contains(&format!("{file}:7:25:")), "{err}");
     assert!(err.contains("NoSuchMessage"), "{err}");
 
-    let bad_step = SMALL.replace("step = 0.03", "step = 0.0");
-    let file = write_campaign(&dir, &bad_step);
-    let out = bench(&["campaign", &file, "--out", dir.join("o").to_str().unwrap()]);
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let (file, err) = fails(&SMALL.replace("step = 0.03", "step = 0.0"));
     assert!(err.contains(&format!("{file}:12:12:")), "{err}");
+
+    // A bad action parameter in the template: at its value.
+    let (file, err) =
+        fails(&SMALL.replace("action = \"drop\"", "action = \"loss\"\nprobability = 1.5"));
+    assert!(err.contains(&format!("{file}:9:15:")), "{err}");
+    assert!(err.contains("probability"), "{err}");
+
+    // A required parameter missing: at the action.
+    let (file, err) = fails(&SMALL.replace("action = \"drop\"", "action = \"loss\""));
+    assert!(err.contains(&format!("{file}:8:10:")), "{err}");
+    assert!(err.contains("needs `probability`"), "{err}");
+
+    // A swept value the action refuses: at the grid axis, naming the point.
+    let (file, err) = fails(
+        &SMALL
+            .replace("action = \"drop\"", "action = \"loss\"")
+            .replace(
+                "[thresholds]",
+                "probability = { from = 0.5, to = 1.5, step = 0.5 }\n\n[thresholds]",
+            ),
+    );
+    assert!(err.contains(&format!("{file}:14:15:")), "{err}");
+    assert!(err.contains("probability 1.5"), "{err}");
+
+    // Window keys belong to the grid.
+    let (file, err) = fails(&SMALL.replace("action = \"drop\"", "action = \"drop\"\nstart = 1.0"));
+    assert!(err.contains(&format!("{file}:9:1:")), "{err}");
+    assert!(err.contains("grid.start"), "{err}");
+
+    // Two swept parameters.
+    let (file, err) = fails(&SMALL.replace(
+        "[thresholds]",
+        "delay = [0.01]\njitter = [0.01]\n\n[thresholds]",
+    ));
+    assert!(err.contains(&format!("{file}:15:1:")), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -258,7 +724,15 @@ fn ctrl_c_writes_the_finished_runs_marked_partial() {
     let dir = temp_dir("interrupt");
     let out = dir.join("o");
     let mut child = Command::new(env!("CARGO_BIN_EXE_bench"))
-        .args(["campaign", "--threads", "1", "--out", out.to_str().unwrap()])
+        .args([
+            "campaign",
+            "--threads",
+            "1",
+            "--progress",
+            "always",
+            "--out",
+            out.to_str().unwrap(),
+        ])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -267,7 +741,7 @@ fn ctrl_c_writes_the_finished_runs_marked_partial() {
     let mut stderr = child.stderr.take().expect("stderr");
     let mut seen = Vec::new();
     let mut buf = [0u8; 256];
-    while !String::from_utf8_lossy(&seen).contains(" faults") {
+    while !String::from_utf8_lossy(&seen).contains(" runs") {
         let n = stderr.read(&mut buf).expect("read stderr");
         assert!(
             n > 0,
@@ -297,6 +771,17 @@ fn ctrl_c_writes_the_finished_runs_marked_partial() {
     assert!(
         indices.windows(2).all(|w| w[0] < w[1]),
         "rows not in fault order"
+    );
+    // The maps hold the finished runs; the rest are marked not run.
+    let (xs, ys, cells) = read_map(&out.join("loss_map_max_yaw_rate.csv"));
+    assert_eq!((xs.len(), ys.len()), (131, 10));
+    let filled = cells.iter().flatten().filter(|c| c.is_some()).count() as u64;
+    assert_eq!(filled, run);
+    let svg = std::fs::read_to_string(out.join("loss_map_max_yaw_rate.svg")).unwrap();
+    check_xml(&svg);
+    assert_eq!(
+        svg.matches("class=\"cell not-run\"").count() as u64,
+        1310 - run
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
