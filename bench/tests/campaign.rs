@@ -14,6 +14,7 @@
 //! - `--limit` runs only the first faults.
 //!
 //! Other actions through the same template:
+//! - A third swept axis (every_nth) is folded into each map cell by its worst loss.
 //! - A C1 delay: the loss grows with the delay swept by the grid (0.01 .. 0.1 s).
 //! - `loss` with probability 0 changes nothing (zero loss, nothing dropped); 0.5 drops.
 //! - A frozen YRS alive counter: nothing is dropped, the VDC rejects the frames.
@@ -783,5 +784,61 @@ fn ctrl_c_writes_the_finished_runs_marked_partial() {
         svg.matches("class=\"cell not-run\"").count() as u64,
         1310 - run
     );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_third_swept_axis_is_folded_into_each_map_cell_by_its_worst_loss() {
+    let dir = temp_dir("fold");
+    let text = SMALL
+        .replace(
+            "start = { from = 1.0, to = 1.1, step = 0.05 }",
+            "start = [1.0, 1.1]",
+        )
+        .replace(
+            "duration = { from = 0.01, to = 0.1, step = 0.03 }",
+            "duration = [0.04, 0.1]\nevery_nth = [1, 3]",
+        );
+    let file = write_campaign(&dir, &text);
+    let out = dir.join("o");
+    ok(&["campaign", &file, "--out", out.to_str().unwrap()]);
+    let (_, rows) = read_rows(&out);
+    let faults = &rows[1..];
+    assert_eq!(faults.len(), 2 * 2 * 2);
+    // Fault order: start outer, duration, then the parameter inner.
+    let order: Vec<(&str, &str, &str)> = faults
+        .iter()
+        .map(|r| {
+            (
+                cell(r, "start_s"),
+                cell(r, "duration_s"),
+                cell(r, "every_nth"),
+            )
+        })
+        .collect();
+    assert_eq!(order[0], ("1.000", "0.040", "1"));
+    assert_eq!(order[1], ("1.000", "0.040", "3"));
+    assert_eq!(order[2], ("1.000", "0.100", "1"));
+    assert_eq!(order[7], ("1.100", "0.100", "3"));
+    // Every third frame dropped: fewer drops than all of them.
+    assert!(num(&faults[1], "dropped_b2_b1") < num(&faults[0], "dropped_b2_b1"));
+    let (xs, ys, cells) = read_map(&out.join("loss_map_max_yaw_rate.csv"));
+    assert_eq!(xs, ["1.000", "1.100"]);
+    assert_eq!(ys, ["0.040", "0.100"]);
+    for (y, d) in ys.iter().enumerate() {
+        for (x, s) in xs.iter().enumerate() {
+            let worst = faults
+                .iter()
+                .filter(|r| cell(r, "start_s") == s && cell(r, "duration_s") == d)
+                .map(|r| num(r, "max_yaw_rate_loss_pct"))
+                .fold(f64::NEG_INFINITY, f64::max);
+            let got = cells[y][x].expect("cell ran");
+            assert!((got - worst).abs() < 1e-6, "cell {s} {d}: {got} vs {worst}");
+        }
+    }
+    let svg = std::fs::read_to_string(out.join("loss_map_max_yaw_rate.svg")).unwrap();
+    check_xml(&svg);
+    assert_eq!(svg.matches("class=\"cell ").count(), 4);
+    assert!(svg.contains("worst over 2 every_nth values"), "{svg}");
     let _ = std::fs::remove_dir_all(&dir);
 }

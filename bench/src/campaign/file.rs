@@ -615,51 +615,35 @@ pub(super) fn load_campaign(text: &str, file: &str, rig_dbc: &dbc::Dbc) -> Resul
             .unwrap_or_default()
     });
     let grid_header = text.find("[grid]").unwrap_or(header);
-    match start_axis {
-        Some((value, points)) => {
-            let ns = points.map_err(|m| at(value.span().start, &m))?;
-            let decimals = time_decimals(&ns);
-            axes.push(Axis {
-                column: "start_s".into(),
-                labels: ns
-                    .iter()
-                    .map(|&v| format!("{:.decimals$}", v as f64 / 1e9))
-                    .collect(),
-                script_values: ns.iter().map(|v| Some(format!("\"{v} ns\""))).collect(),
-                key: "start".into(),
-                span: value.span().start,
-            });
-        }
-        None => axes.push(Axis {
-            column: "start_s".into(),
-            labels: vec![format!("{:.3}", 0.0)],
-            script_values: vec![None],
-            key: "start".into(),
-            span: grid_header,
-        }),
-    }
-    match duration_axis {
-        Some((value, points)) => {
-            let ns = points.map_err(|m| at(value.span().start, &m))?;
-            let decimals = time_decimals(&ns);
-            axes.push(Axis {
-                column: "duration_s".into(),
-                labels: ns
-                    .iter()
-                    .map(|&v| format!("{:.decimals$}", v as f64 / 1e9))
-                    .collect(),
-                script_values: ns.iter().map(|v| Some(format!("\"{v} ns\""))).collect(),
-                key: "duration".into(),
-                span: value.span().start,
-            });
-        }
-        None => axes.push(Axis {
-            column: "duration_s".into(),
-            labels: vec![String::new()],
-            script_values: vec![None],
-            key: "duration".into(),
-            span: grid_header,
-        }),
+    for (key, axis, absent_label) in [
+        ("start", start_axis, format!("{:.3}", 0.0)),
+        ("duration", duration_axis, String::new()),
+    ] {
+        let column = format!("{key}_s");
+        axes.push(match axis {
+            Some((value, points)) => {
+                let ns = points.map_err(|m| at(value.span().start, &m))?;
+                let decimals = time_decimals(&ns);
+                Axis {
+                    column,
+                    labels: ns
+                        .iter()
+                        .map(|&v| format!("{:.decimals$}", v as f64 / 1e9))
+                        .collect(),
+                    script_values: ns.iter().map(|v| Some(format!("\"{v} ns\""))).collect(),
+                    key: key.into(),
+                    span: value.span().start,
+                }
+            }
+            // Left out of the script: the fault language's defaults (start 0, to the end).
+            None => Axis {
+                column,
+                labels: vec![absent_label],
+                script_values: vec![None],
+                key: key.into(),
+                span: grid_header,
+            },
+        });
     }
     if let Some((key, value)) = parameter_axis_spec {
         let texts = parameter_axis(key.get_ref(), value).map_err(|m| at(value.span().start, &m))?;
@@ -700,11 +684,8 @@ pub(super) fn load_campaign(text: &str, file: &str, rig_dbc: &dbc::Dbc) -> Resul
         let span = value.span();
         let source = text.get(span.clone()).unwrap_or("");
         let verbatim = !source.is_empty() && reads_as(source, value.get_ref());
-        let key_source = text.get(key.span()).unwrap_or("");
         entries.push(Entry {
-            key: if key_source == k || !is_bare_key(k) && key_source.trim_matches('"') == k {
-                key_source.to_string()
-            } else if is_bare_key(k) {
+            key: if is_bare_key(k) {
                 k.clone()
             } else {
                 toml::Value::String(k.clone()).to_string()

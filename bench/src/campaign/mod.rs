@@ -128,15 +128,17 @@ impl Progress {
         self.last = Some(now);
         let elapsed = (now - self.started).as_secs_f64().max(1e-9);
         let rate = done as f64 / elapsed;
-        let eta = if done == 0 {
-            "?".to_string()
+        let eta = if done == self.total {
+            format!("done in {elapsed:.1} s")
+        } else if done == 0 {
+            "ETA ?".to_string()
         } else {
             let left = (self.total - done) as f64 / rate;
-            format!("{}:{:02}", (left / 60.0) as u64, (left % 60.0) as u64)
+            format!("ETA {}:{:02}", (left / 60.0) as u64, (left % 60.0) as u64)
         };
         let width = self.total.to_string().len();
         eprint!(
-            "\r{done:>width$}/{} runs, {rate:.0} runs/s, ETA {eta}   ",
+            "\r{done:>width$}/{} runs, {rate:.0} runs/s, {eta}   ",
             self.total
         );
         let _ = std::io::stderr().flush();
