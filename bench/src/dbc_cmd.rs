@@ -12,6 +12,8 @@ use clap::Subcommand;
 use dbc::codec::{DatabaseCodec, MessageCodec, RawValue};
 use dbc::{ByteOrder, Dbc, Message, Multiplexing, Signal, ValueType};
 
+use crate::output::{self, outln};
+
 /// The `bench dbc` subcommands.
 #[derive(Subcommand)]
 pub enum DbcCommand {
@@ -47,17 +49,9 @@ pub enum DbcCommand {
 
 /// Runs a `bench dbc` subcommand.
 pub fn run(cmd: DbcCommand) -> anyhow::Result<ExitCode> {
-    let result = run_inner(cmd);
-    // A closed stdout (`bench dbc decode ... | head`) ends the output, not an error.
-    if let Err(err) = &result
-        && err
-            .chain()
-            .filter_map(|e| e.downcast_ref::<io::Error>())
-            .any(|e| e.kind() == io::ErrorKind::BrokenPipe)
-    {
-        return Ok(ExitCode::SUCCESS);
-    }
-    result
+    // A closed stdout (`bench dbc decode ... | head`) ends the output, not an error:
+    // the first failed write stops the command, and `finish` makes that a success.
+    output::finish(run_inner(cmd))
 }
 
 fn run_inner(cmd: DbcCommand) -> anyhow::Result<ExitCode> {
@@ -79,8 +73,7 @@ fn load(path: &Path) -> anyhow::Result<Dbc> {
 }
 
 fn check(files: &[PathBuf]) -> anyhow::Result<ExitCode> {
-    let stdout = io::stdout();
-    let mut out = BufWriter::new(stdout.lock());
+    let mut out = BufWriter::new(output::stdout());
     let mut failed = 0;
     for path in files {
         match dbc::load(path) {
@@ -210,8 +203,7 @@ fn decode(dbc_path: &Path, log: Option<&Path>) -> anyhow::Result<ExitCode> {
         ),
         None => (Box::new(io::stdin().lock()), "<stdin>".to_string()),
     };
-    let stdout = io::stdout();
-    let mut out = BufWriter::with_capacity(1 << 16, stdout.lock());
+    let mut out = BufWriter::with_capacity(1 << 16, output::stdout());
     let mut reader = LogReader::new(input);
     let mut decoded = Vec::new();
     let mut time_text = String::new();
@@ -371,7 +363,7 @@ fn encode(dbc_path: &Path, message_name: &str, assignments: &[String]) -> anyhow
     } else {
         CanFrame::classic(id, &payload)?
     };
-    println!("{frame}");
+    outln!("{frame}");
     Ok(ExitCode::SUCCESS)
 }
 
@@ -424,8 +416,7 @@ fn mux_role(signal: &Signal) -> String {
 
 fn dump(dbc_path: &Path) -> anyhow::Result<ExitCode> {
     let dbc = load(dbc_path)?;
-    let stdout = io::stdout();
-    let mut out = BufWriter::new(stdout.lock());
+    let mut out = BufWriter::new(output::stdout());
     let signal_count: usize = dbc.messages.iter().map(|m| m.signals.len()).sum();
     writeln!(
         out,

@@ -25,6 +25,8 @@ use rt_plant::maneuver::{BUILT_IN, SteerSpec};
 use rt_plant::metrics;
 use rt_plant::params::VehicleParams;
 
+use crate::output::{self, outln};
+
 /// The default rig network, embedded.
 const DEFAULT_DBC: &str = include_str!("../../deploy/rig/bench.dbc");
 
@@ -115,11 +117,11 @@ pub struct FmvssArgs {
 
 /// Runs a `bench ecu` subcommand.
 pub fn run(cmd: EcuCommand) -> Result<ExitCode> {
-    match cmd {
+    output::finish(match cmd {
         EcuCommand::Vdc(args) => run_vdc(args),
         EcuCommand::Sim(args) => run_sim(args),
         EcuCommand::Fmvss126(args) => run_fmvss(args),
-    }
+    })
 }
 
 fn load_dbc(path: Option<&Path>) -> Result<(dbc::Dbc, String)> {
@@ -244,7 +246,7 @@ fn run_vdc(args: VdcArgs) -> Result<ExitCode> {
     let mut port = SocketCanPort::open_default(&args.can, clock.epoch())?;
     let cycle = node.cycle();
     let end = args.duration.map(Duration::from_secs_f64);
-    println!(
+    outln!(
         "VDC on {} ({}), cycle {} ms, DBC {dbc_name}; Ctrl-C stops",
         args.can,
         params.name,
@@ -296,7 +298,7 @@ fn run_vdc(args: VdcArgs) -> Result<ExitCode> {
     };
     let s = node.stats();
     let c = port.counters();
-    println!(
+    outln!(
         "steps {}, intervening {interventions}, degraded {degraded_steps}; frames accepted {}, \
          bad checksum {}, bad counter {}, invalid {}, short {}; sent {}, send dropped {}; \
          port sent {} received {}; release {}",
@@ -313,7 +315,7 @@ fn run_vdc(args: VdcArgs) -> Result<ExitCode> {
         if released { "sent" } else { "NOT sent" }
     );
     if let Some(rows) = rows {
-        println!("log: {rows} rows, {log_dropped} dropped");
+        outln!("log: {rows} rows, {log_dropped} dropped");
     }
     if let Some(e) = failure {
         return Err(e).context(format!("CAN interface {}", args.can));
@@ -368,20 +370,20 @@ fn resolve(params: &VehicleParams, maneuver: Maneuver) -> Result<(Maneuver, Opti
 
 fn print_indicators(label: &str, run: &ClosedLoopRun) {
     let p = metrics::paper_indicators(&run.trace);
-    println!("{label}");
-    println!(
+    outln!("{label}");
+    outln!(
         "  max yaw rate              {:9.3} deg/s",
         p.max_yaw_rate.to_degrees()
     );
-    println!(
+    outln!(
         "  max sideslip              {:9.3} deg",
         p.max_sideslip.to_degrees()
     );
-    println!(
+    outln!(
         "  min sideslip              {:9.3} deg",
         p.min_sideslip.to_degrees()
     );
-    println!(
+    outln!(
         "  max lateral acceleration  {:9.3} m/s^2",
         p.max_lateral_acceleration
     );
@@ -417,12 +419,12 @@ fn run_sim(args: SimArgs) -> Result<ExitCode> {
             .collect::<Result<_>>()?,
     };
     let run = closed_loop::run(&params, &maneuver, &options, &dbc, &dbc_name)?;
-    println!("vehicle:  {}", params.name);
-    println!("maneuver: {}", maneuver.name);
+    outln!("vehicle:  {}", params.name);
+    outln!("maneuver: {}", maneuver.name);
     if let Some(a) = reference {
-        println!("FMVSS 126 reference angle A: {:.2} deg", a.to_degrees());
+        outln!("FMVSS 126 reference angle A: {:.2} deg", a.to_degrees());
     }
-    println!(
+    outln!(
         "ECUs: VDC {}, ABS {}; withheld-frame windows: {}",
         if options.vdc.is_some() { "on" } else { "off" },
         if options.abs.is_some() { "on" } else { "off" },
@@ -431,7 +433,7 @@ fn run_sim(args: SimArgs) -> Result<ExitCode> {
     print_indicators("paper indicators:", &run);
     let cycles = run.ecu.len();
     let count = |f: &dyn Fn(&VdcOutput) -> bool| run.ecu.iter().filter(|s| f(&s.vdc)).count();
-    println!(
+    outln!(
         "VDC: intervening {} of {cycles} cycles, degraded {}, peak request {:.1} bar",
         count(&|o| o.intervention),
         count(&|o| o.degraded),
@@ -441,7 +443,7 @@ fn run_sim(args: SimArgs) -> Result<ExitCode> {
             .fold(0.0f64, f64::max)
             / 1e5
     );
-    println!(
+    outln!(
         "ABS: slip control in {} cycles",
         run.ecu.iter().filter(|s| s.abs_active).count()
     );
@@ -449,7 +451,7 @@ fn run_sim(args: SimArgs) -> Result<ExitCode> {
         && let Some(a) = reference.or_else(|| fmvss::reference_angle(&params))
         && let Some(r) = fmvss::evaluate(&run.trace, &maneuver, a)
     {
-        println!(
+        outln!(
             "FMVSS 126: {:.2} A, r(1.00) {:.1} %, r(1.75) {:.1} %, y(1.07) {:.2} m: {}",
             r.factor,
             100.0 * r.ratio_1_00,
@@ -466,7 +468,7 @@ fn run_sim(args: SimArgs) -> Result<ExitCode> {
             .write_csv(&mut w)
             .and_then(|()| w.flush())
             .with_context(|| format!("cannot write {}", path.display()))?;
-        println!("trace written to {}", path.display());
+        outln!("trace written to {}", path.display());
     }
     if let Some(path) = &args.ecu_out {
         let file =
@@ -481,7 +483,7 @@ fn run_sim(args: SimArgs) -> Result<ExitCode> {
         }
         w.flush()
             .with_context(|| format!("cannot write {}", path.display()))?;
-        println!("VDC steps written to {}", path.display());
+        outln!("VDC steps written to {}", path.display());
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -492,14 +494,20 @@ fn run_fmvss(args: FmvssArgs) -> Result<ExitCode> {
     let (dbc, dbc_name) = load_dbc(None)?;
     let a = fmvss::reference_angle(&params)
         .context("the slowly increasing steer never reached 0.3 g")?;
-    println!("vehicle: {}", params.name);
-    println!(
+    outln!("vehicle: {}", params.name);
+    outln!(
         "reference angle A = {:.2} deg (0.3 g in the slowly increasing steer at 80 km/h)",
         a.to_degrees()
     );
-    println!(
+    outln!(
         "{:<7} {:>6} {:>8} {:>10} {:>9} {:>9} {:>8}  verdict",
-        "", "A", "deg", "peak deg/s", "r(1.00)", "r(1.75)", "y(1.07)"
+        "",
+        "A",
+        "deg",
+        "peak deg/s",
+        "r(1.00)",
+        "r(1.75)",
+        "y(1.07)"
     );
     let directions: &[f64] = if args.both_directions {
         &[1.0, -1.0]
@@ -526,7 +534,7 @@ fn run_fmvss(args: FmvssArgs) -> Result<ExitCode> {
                 } else {
                     any_fail_without |= !r.pass();
                 }
-                println!(
+                outln!(
                     "{tag:<7} {:>6.2} {:>8.1} {:>10.2} {:>8.1}% {:>8.1}% {:>7.2}m  {}",
                     sign * r.factor,
                     sign * r.amplitude_deg,
@@ -539,7 +547,7 @@ fn run_fmvss(args: FmvssArgs) -> Result<ExitCode> {
             }
         }
     }
-    println!(
+    outln!(
         "limits: r(1.00) <= 35 %, r(1.75) <= 20 %, y(1.07) >= 1.83 m from 5 A up; \
          without VDC {}, with VDC {}",
         if any_fail_without { "fails" } else { "passes" },

@@ -48,6 +48,7 @@ use fault_scripts::{
     GatewayConfig, GatewayError, GatewayStats, IdMatch, LatencyStats, Route, RoutingTable, Script,
 };
 
+use crate::output::{self, out};
 use crate::rt;
 
 /// The default rig network, embedded.
@@ -113,6 +114,10 @@ pub struct GatewayArgs {
 
 /// Runs `bench gateway`.
 pub fn run(args: GatewayArgs) -> Result<ExitCode> {
+    output::finish(run_gateway(args))
+}
+
+fn run_gateway(args: GatewayArgs) -> Result<ExitCode> {
     let dbc = match &args.dbc {
         Some(path) => dbc::load(path)?.dbc,
         None => dbc::parse(DEFAULT_DBC, "<embedded deploy/rig/bench.dbc>")?.dbc,
@@ -268,7 +273,7 @@ pub fn run(args: GatewayArgs) -> Result<ExitCode> {
         clock_read,
         clocksource: &clocksource,
     };
-    print!("{}", summary.text());
+    out!("{}", summary.text());
     if let Some(path) = &args.summary {
         let mut value = summary.json();
         if let Some(obj) = value.as_object_mut() {

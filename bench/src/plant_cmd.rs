@@ -12,6 +12,8 @@ use rt_plant::params::VehicleParams;
 use rt_plant::sim;
 use rt_plant::vehicle::GRAVITY;
 
+use crate::output::{self, outln};
+
 /// Vehicle-model commands.
 #[derive(Subcommand)]
 pub enum PlantCommand {
@@ -33,13 +35,13 @@ pub enum PlantCommand {
 
 /// Runs a `bench plant` subcommand.
 pub fn run(cmd: PlantCommand) -> Result<ExitCode> {
-    match cmd {
+    output::finish(match cmd {
         PlantCommand::Run {
             maneuver,
             vehicle,
             out,
         } => run_one(maneuver.as_deref(), vehicle.as_deref(), out.as_deref()),
-    }
+    })
 }
 
 fn load_maneuver(arg: Option<&str>) -> Result<Maneuver> {
@@ -73,16 +75,16 @@ fn run_one(
     let run = sim::run(&params, &maneuver)?;
     let trace = &run.trace;
 
-    println!("vehicle:  {}", params.name);
-    println!("maneuver: {}", run.maneuver.name);
+    outln!("vehicle:  {}", params.name);
+    outln!("maneuver: {}", run.maneuver.name);
     if let Some(a) = run.reference_angle {
-        println!(
+        outln!(
             "FMVSS 126 reference angle A (0.3 g in the slowly increasing steer): {:.2} deg",
             a.to_degrees()
         );
     }
     let last = trace.samples.last().context("empty trace")?;
-    println!(
+    outln!(
         "duration {:.3} s, {} samples, final speed {:.2} km/h",
         last.t,
         trace.samples.len(),
@@ -90,20 +92,20 @@ fn run_one(
     );
 
     let ind = metrics::paper_indicators(trace);
-    println!("paper indicators:");
-    println!(
+    outln!("paper indicators:");
+    outln!(
         "  max yaw rate              {:9.3} deg/s",
         ind.max_yaw_rate.to_degrees()
     );
-    println!(
+    outln!(
         "  max sideslip              {:9.3} deg",
         ind.max_sideslip.to_degrees()
     );
-    println!(
+    outln!(
         "  min sideslip              {:9.3} deg",
         ind.min_sideslip.to_degrees()
     );
-    println!(
+    outln!(
         "  max lateral acceleration  {:9.3} m/s^2 ({:.3} g)",
         ind.max_lateral_acceleration,
         ind.max_lateral_acceleration / GRAVITY
@@ -114,34 +116,34 @@ fn run_one(
             if let Some(m) = metrics::step_steer(trace, 1.0) {
                 let opt =
                     |v: Option<f64>| v.map_or("not reached".to_string(), |t| format!("{t:.3} s"));
-                println!("ISO 7401 step input (steady state = mean of the last 1 s):");
-                println!(
+                outln!("ISO 7401 step input (steady state = mean of the last 1 s):");
+                outln!(
                     "  steady yaw rate           {:9.3} deg/s",
                     m.yaw_rate_steady.to_degrees()
                 );
-                println!(
+                outln!(
                     "  steady lateral accel      {:9.3} m/s^2 ({:.3} g)",
                     m.lateral_acceleration_steady,
                     m.lateral_acceleration_steady / GRAVITY
                 );
-                println!(
+                outln!(
                     "  yaw-rate gain             {:9.4} (deg/s)/deg steering-wheel angle",
                     m.yaw_rate_gain
                 );
-                println!(
+                outln!(
                     "  yaw-rate response time    {:>9} (50 % steer to 90 % yaw rate)",
                     opt(m.yaw_rate_response_time)
                 );
-                println!(
+                outln!(
                     "  yaw-rate peak             {:9.3} deg/s",
                     m.yaw_rate_peak.to_degrees()
                 );
-                println!("  peak response time        {:9.3} s", m.yaw_rate_peak_time);
-                println!(
+                outln!("  peak response time        {:9.3} s", m.yaw_rate_peak_time);
+                outln!(
                     "  yaw-rate overshoot        {:9.1} %",
                     100.0 * m.yaw_rate_overshoot
                 );
-                println!(
+                outln!(
                     "  lateral-accel response    {:>9} (50 % steer to 90 % lateral accel)",
                     opt(m.lateral_acceleration_response_time)
                 );
@@ -159,24 +161,24 @@ fn run_one(
             if let Some(f) =
                 metrics::fmvss126(trace, *start_s, cos, *frequency_hz, amplitude.signum())
             {
-                println!("FMVSS 126 sine with dwell, amplitude {amplitude:.1} deg:");
-                println!(
+                outln!("FMVSS 126 sine with dwell, amplitude {amplitude:.1} deg:");
+                outln!(
                     "  first peak yaw rate       {:9.3} deg/s",
                     f.first_peak_yaw_rate.to_degrees()
                 );
-                println!(
+                outln!(
                     "  yaw rate 1.00 s after COS {:9.1} % of peak (limit 35 %)",
                     100.0 * f.ratio_at_1_00
                 );
-                println!(
+                outln!(
                     "  yaw rate 1.75 s after COS {:9.1} % of peak (limit 20 %)",
                     100.0 * f.ratio_at_1_75
                 );
-                println!(
+                outln!(
                     "  lateral displacement      {:9.3} m at 1.07 s after BOS (at least 1.83 m)",
                     f.lateral_displacement_1_07
                 );
-                println!(
+                outln!(
                     "  lateral stability {}, responsiveness {}",
                     if f.lateral_stability_pass() {
                         "PASS"
@@ -193,7 +195,7 @@ fn run_one(
         }
         SteerSpec::Ramp { .. } => {
             if let Some(a) = metrics::sis_reference_angle(trace) {
-                println!(
+                outln!(
                     "FMVSS 126 slowly increasing steer: 0.3 g at {:.2} deg steering-wheel angle",
                     a.to_degrees()
                 );
@@ -201,16 +203,16 @@ fn run_one(
         }
         SteerSpec::Circle { .. } => {
             if let Some(c) = metrics::circle(trace, params.steering.ratio) {
-                println!("ISO 4138 constant radius (fit 0.5 to 4 m/s^2):");
-                println!(
+                outln!("ISO 4138 constant radius (fit 0.5 to 4 m/s^2):");
+                outln!(
                     "  steering-wheel gradient   {:9.2} deg/g",
                     (c.steer_gradient * GRAVITY).to_degrees()
                 );
-                println!(
+                outln!(
                     "  understeer gradient       {:9.3} deg/g",
                     (c.understeer_gradient * GRAVITY).to_degrees()
                 );
-                println!(
+                outln!(
                     "  max lateral acceleration  {:9.3} m/s^2 ({:.3} g)",
                     c.max_lateral_acceleration,
                     c.max_lateral_acceleration / GRAVITY
@@ -227,8 +229,8 @@ fn run_one(
         } => print_first_lobe(trace, *start_s, *width_s),
         SteerSpec::Path { gates, .. } => {
             if let Some(g) = metrics::gates(trace, gates) {
-                println!("gates (centre of gravity inside each cone-lane band):");
-                println!(
+                outln!("gates (centre of gravity inside each cone-lane band):");
+                outln!(
                     "  {}, worst margin {:.3} m, exit speed {:.2} km/h",
                     if g.passed { "PASSED" } else { "HIT A CONE" },
                     g.worst_margin,
@@ -247,7 +249,7 @@ fn run_one(
             .write_csv(&mut w)
             .and_then(|()| w.flush())
             .with_context(|| format!("cannot write {}", path.display()))?;
-        println!("trace written to {}", path.display());
+        outln!("trace written to {}", path.display());
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -257,19 +259,19 @@ fn print_first_lobe(trace: &rt_plant::trace::Trace, start: f64, lobe: f64) {
     let Some(p) = metrics::peak_response(trace, start, start + lobe) else {
         return;
     };
-    println!("ISO 7401 first steering lobe (peaks of the same sign):");
-    println!(
+    outln!("ISO 7401 first steering lobe (peaks of the same sign):");
+    outln!(
         "  steering-wheel peak       {:9.3} deg at {:.3} s",
         p.steer_peak.to_degrees(),
         p.steer_peak_time
     );
-    println!(
+    outln!(
         "  yaw-rate peak             {:9.3} deg/s, lag {:.3} s, gain {:.4} (deg/s)/deg",
         p.yaw_rate_peak.to_degrees(),
         p.yaw_rate_lag,
         p.yaw_rate_peak / p.steer_peak
     );
-    println!(
+    outln!(
         "  lateral-accel peak        {:9.3} m/s^2, lag {:.3} s, gain {:.4} (m/s^2)/deg",
         p.lateral_acceleration_peak,
         p.lateral_acceleration_lag,

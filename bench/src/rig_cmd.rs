@@ -30,6 +30,7 @@ use rt_plant::plant_loop::{
     record,
 };
 
+use crate::output::{self, out, outln};
 use crate::rt;
 
 /// The default rig network, embedded.
@@ -113,9 +114,9 @@ pub struct PlantArgs {
 
 /// Runs a `bench rig` subcommand.
 pub fn run(cmd: RigCommand) -> Result<ExitCode> {
-    match cmd {
+    output::finish(match cmd {
         RigCommand::Plant(args) => run_plant(args),
-    }
+    })
 }
 
 fn load_maneuver(arg: Option<&str>) -> Result<Maneuver> {
@@ -328,15 +329,15 @@ fn run_plant(args: PlantArgs) -> Result<ExitCode> {
         )?;
     }
 
-    print!("{}", summary.to_text());
-    println!(
+    out!("{}", summary.to_text());
+    outln!(
         "mode {mode}: {} periods in {:.3} s wall{}",
         summary.timing.periods,
         elapsed.as_secs_f64(),
         rows.map_or(String::new(), |r| format!(", {r} trace rows"))
     );
     if let Some(dir) = &args.out {
-        println!("files in {}", dir.display());
+        outln!("files in {}", dir.display());
     }
     match (result, stopped) {
         (Err(e), _) => {

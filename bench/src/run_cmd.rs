@@ -69,6 +69,8 @@ use rt_plant::trace::{Sample, Trace};
 use rt_plant::vehicle::Vehicle;
 use serde_json::{Value, json};
 
+use crate::output::{self, out, outln};
+
 /// The default rig network, embedded.
 const DEFAULT_DBC: &str = include_str!("../../deploy/rig/bench.dbc");
 
@@ -206,6 +208,10 @@ fn load_maneuver(arg: Option<&str>) -> Result<Maneuver> {
 
 /// Runs `bench run`.
 pub fn run(args: RunArgs) -> Result<ExitCode> {
+    output::finish(run_rig(args))
+}
+
+fn run_rig(args: RunArgs) -> Result<ExitCode> {
     if args.period_us == 0 {
         bail!("--period-us must be at least 1");
     }
@@ -302,7 +308,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         wall_time_s: (!is_sim).then_some(elapsed.as_secs_f64()),
     });
 
-    print!("{}", text_report(&mode, &indicators, &outcome, &sink));
+    out!("{}", text_report(&mode, &indicators, &outcome, &sink));
     if let Some(dir) = &args.out {
         fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
         write_trace(&dir.join("trace.csv"), plant.io(), &outcome.records, &trace)?;
@@ -314,7 +320,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         let path = dir.join("summary.json");
         fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n")
             .with_context(|| format!("cannot write {}", path.display()))?;
-        println!("files in {}", dir.display());
+        outln!("files in {}", dir.display());
     }
     if let Some(e) = &outcome.error {
         eprintln!("error: {e}");
