@@ -460,6 +460,9 @@ fn run_sim(args: SimArgs) -> Result<ExitCode> {
             if r.pass() { "pass" } else { "FAIL" }
         );
     }
+    if let SteerSpec::Path { gates, .. } = &maneuver.steer {
+        crate::plant_cmd::print_gates(&run.trace, gates);
+    }
     if let Some(path) = &args.out {
         let file =
             File::create(path).with_context(|| format!("cannot create {}", path.display()))?;

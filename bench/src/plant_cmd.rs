@@ -227,17 +227,7 @@ fn run_one(
         SteerSpec::Pulse {
             start_s, width_s, ..
         } => print_first_lobe(trace, *start_s, *width_s),
-        SteerSpec::Path { gates, .. } => {
-            if let Some(g) = metrics::gates(trace, gates) {
-                outln!("gates (centre of gravity inside each cone-lane band):");
-                outln!(
-                    "  {}, worst margin {:.3} m, exit speed {:.2} km/h",
-                    if g.passed { "PASSED" } else { "HIT A CONE" },
-                    g.worst_margin,
-                    g.exit_speed * 3.6
-                );
-            }
-        }
+        SteerSpec::Path { gates, .. } => print_gates(trace, gates),
         _ => {}
     }
 
@@ -252,6 +242,20 @@ fn run_one(
         outln!("trace written to {}", path.display());
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// ISO 3888-2 cone lanes: passed or not, the worst margin and the exit speed (nothing
+/// when the run ended before the last gate).
+pub(crate) fn print_gates(trace: &rt_plant::trace::Trace, gates: &[[f64; 4]]) {
+    if let Some(g) = metrics::gates(trace, gates) {
+        outln!("gates (centre of gravity inside each cone-lane band):");
+        outln!(
+            "  {}, worst margin {:.3} m, exit speed {:.2} km/h",
+            if g.passed { "PASSED" } else { "HIT A CONE" },
+            g.worst_margin,
+            g.exit_speed * 3.6
+        );
+    }
 }
 
 /// ISO 7401 sinusoidal and pulse inputs: peaks, lags and gains of the first lobe.
