@@ -70,6 +70,7 @@ use rt_plant::vehicle::Vehicle;
 use serde_json::{Value, json};
 
 use crate::output::{self, out, outln};
+use crate::rt;
 
 /// The default rig network, embedded.
 const DEFAULT_DBC: &str = include_str!("../../deploy/rig/bench.dbc");
@@ -107,6 +108,13 @@ pub struct RunArgs {
     /// Plant period [us].
     #[arg(long, value_name = "N", default_value_t = 1000)]
     period_us: u64,
+    /// On CAN: run the rig's loop (plant, gateway, VDC) SCHED_FIFO at this priority
+    /// (1..=99), with memory locked. Virtual time needs none of it.
+    #[arg(long, value_name = "N", requires = "b1", conflicts_with = "sim")]
+    rt_priority: Option<i32>,
+    /// On CAN: pin the rig's loop to this CPU.
+    #[arg(long, value_name = "K", requires = "b1", conflicts_with = "sim")]
+    cpu: Option<usize>,
 }
 
 /// One VDC control step, for vdc.csv.
@@ -266,6 +274,7 @@ fn run_rig(args: RunArgs) -> Result<ExitCode> {
     };
 
     let stop = Arc::new(AtomicBool::new(false));
+    let mut rt_report = None;
     let started = Instant::now();
     let (mode, mut plant, outcome, sink) = match (&args.b1, &args.b2) {
         (Some(b1), Some(b2)) => {
@@ -280,6 +289,11 @@ fn run_rig(args: RunArgs) -> Result<ExitCode> {
                     );
                 }
             }
+            // After the Ctrl-C thread exists: it stays an ordinary time-shared thread.
+            rt_report = Some(rt::setup(rt::RtRequest {
+                priority: args.rt_priority,
+                cpu: args.cpu,
+            }));
             let (plant, outcome, sink) = run_can(rig, b1, b2, &stop)?;
             (format!("can B1 {b1} B2 {b2}"), plant, outcome, sink)
         }
@@ -306,6 +320,7 @@ fn run_rig(args: RunArgs) -> Result<ExitCode> {
         sink: &sink,
         plant: plant_summary,
         wall_time_s: (!is_sim).then_some(elapsed.as_secs_f64()),
+        rt: rt_report.as_ref(),
     });
 
     out!("{}", text_report(&mode, &indicators, &outcome, &sink));
@@ -635,6 +650,8 @@ struct SummaryParts<'a> {
     sink: &'a CollectSink,
     plant: Value,
     wall_time_s: Option<f64>,
+    /// Real-time setup of the loop thread (CAN runs only).
+    rt: Option<&'a rt::RtReport>,
 }
 
 /// Frames forwarded in direction `i` (0: B1->B2, 1: B2->B1): sent on the destination
@@ -710,8 +727,13 @@ fn summary_json(p: &SummaryParts<'_>) -> Value {
         },
         "plant": p.plant,
     });
-    if let (Some(w), Some(obj)) = (p.wall_time_s, v.as_object_mut()) {
-        obj.insert("wall_time_s".into(), w.into());
+    if let Some(obj) = v.as_object_mut() {
+        if let Some(w) = p.wall_time_s {
+            obj.insert("wall_time_s".into(), w.into());
+        }
+        if let Some(rt) = p.rt {
+            obj.insert("rt".into(), json!(rt));
+        }
     }
     v
 }
