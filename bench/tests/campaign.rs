@@ -18,12 +18,15 @@
 //! - A C1 delay: the loss grows with the delay swept by the grid (0.01 .. 0.1 s).
 //! - `loss` with probability 0 changes nothing (zero loss, nothing dropped); 0.5 drops.
 //! - A frozen YRS alive counter: nothing is dropped, the VDC rejects the frames.
+//! - A yaw-rate offset (with an extra fault repairing the checksum) of 0 changes nothing;
+//!   10 deg/s changes the run and is accepted; without the repair the VDC rejects it.
 //!
 //! Errors and interruption:
 //! - Ctrl-C (SIGINT) writes the finished runs in fault order, marked partial, exit 130.
 //! - An unknown key, an unknown message, a bad step, a bad action parameter (in the
 //!   template or swept by the grid) fail with file:line:col.
 //! - The progress line shows only when asked for (stderr is not a terminal here).
+//! - A closed stdout (EPIPE) loses the printed tables, not the files, and exits 0.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -840,5 +843,99 @@ fn a_third_swept_axis_is_folded_into_each_map_cell_by_its_worst_loss() {
     check_xml(&svg);
     assert_eq!(svg.matches("class=\"cell ").count(), 4);
     assert!(svg.contains("worst over 2 every_nth values"), "{svg}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+const YAW_OFFSET: &str = r#"name = "test_yaw_offset"
+[fault]
+name = "yaw_offset"
+direction = "B2->B1"
+action = "signal_offset"
+signal = "YRS_Data.YawRate"
+
+[[extra_fault]]
+name = "yrs_checksum_repair"
+direction = "B2->B1"
+message = "YRS_Data"
+action = "checksum_recompute"
+checksum = "YRS_Checksum"
+
+[grid]
+start = 1.2
+duration = 0.3
+value = [0.0, 10.0]
+"#;
+
+#[test]
+fn a_corrupted_yaw_rate_reaches_the_vdc_only_with_its_checksum_repaired() {
+    let dir = temp_dir("offset");
+    let file = write_campaign(&dir, YAW_OFFSET);
+    let out = dir.join("repaired");
+    ok(&["campaign", &file, "--out", out.to_str().unwrap()]);
+    let (_, rows) = read_rows(&out);
+    assert_eq!(rows.len(), 1 + 2);
+    let (zero, ten) = (&rows[1], &rows[2]);
+    assert_eq!(cell(zero, "value"), "0.0");
+    for k in LOSS_COLUMNS {
+        assert_eq!(
+            cell(zero, k),
+            "0.000000",
+            "{k}: an offset of 0 changed the run"
+        );
+    }
+    assert_eq!(
+        num(ten, "vdc_degraded_steps"),
+        0.0,
+        "repaired frames rejected"
+    );
+    assert!(largest_loss(ten) > 1.0, "a 10 deg/s offset changed nothing");
+
+    // Without the extra fault the offset breaks the checksum: the VDC rejects the frames.
+    let unrepaired = YAW_OFFSET.replace(
+        &YAW_OFFSET
+            [YAW_OFFSET.find("[[extra_fault]]").unwrap()..YAW_OFFSET.find("[grid]").unwrap()],
+        "",
+    );
+    let file = write_campaign(&dir, &unrepaired);
+    let out = dir.join("broken");
+    ok(&["campaign", &file, "--out", out.to_str().unwrap()]);
+    let (_, rows) = read_rows(&out);
+    assert!(
+        num(&rows[2], "vdc_degraded_steps") > 0.0,
+        "broken checksums accepted"
+    );
+    assert_eq!(cell(&rows[1], "warnings"), "0");
+
+    // An extra fault's mistake is located in its own table.
+    let bad = YAW_OFFSET.replace("checksum = \"YRS_Checksum\"", "checksum = \"YRS_Chksum\"");
+    let file = write_campaign(&dir, &bad);
+    let out = bench(&["campaign", &file]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains(&format!("{file}:13:12:")), "{err}");
+    assert!(err.contains("YRS_Chksum"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_closed_stdout_loses_the_tables_not_the_files() {
+    use std::process::Stdio;
+    let dir = temp_dir("pipe");
+    let file = write_campaign(&dir, DELAY);
+    let normal = dir.join("normal");
+    ok(&["campaign", &file, "--out", normal.to_str().unwrap()]);
+    let closed = dir.join("closed");
+    let (reader, writer) = std::io::pipe().expect("pipe");
+    drop(reader);
+    let out = Command::new(env!("CARGO_BIN_EXE_bench"))
+        .args(["campaign", &file, "--out", closed.to_str().unwrap()])
+        .stdout(writer)
+        .stderr(Stdio::piped())
+        .output()
+        .expect("run bench");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(output_files(&normal), output_files(&closed));
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -13,6 +13,10 @@
 //! column of the campaign file where that text came from (an error in a swept value
 //! points at its grid axis and names the grid point).
 //!
+//! `[[extra_fault]]` tables (optional) are whole fault-script faults added to every
+//! run after the swept one, with their own window (default: the whole run), e.g. a
+//! `checksum_recompute` so that a corrupted signal passes the receiver's E2E check.
+//!
 //! `[grid]` has up to three axes, run in this order (the first outer, the last inner):
 //! `start` and `duration` (seconds) and at most one more key, the name of a numeric
 //! parameter of the fault (`delay`, `probability`, `value`, ...). Each axis is a number
@@ -51,12 +55,17 @@ struct CampaignFile {
     seed: u64,
     #[serde(default = "default_period_us")]
     period_us: Spanned<u64>,
-    fault: BTreeMap<Spanned<String>, Spanned<toml::Value>>,
+    fault: FaultTable,
+    #[serde(default)]
+    extra_fault: Vec<FaultTable>,
     #[serde(default)]
     grid: BTreeMap<Spanned<String>, Spanned<toml::Value>>,
     #[serde(default)]
     thresholds: Thresholds,
 }
+
+/// A fault-script `[[fault]]` table as written, each key and value with its span.
+type FaultTable = BTreeMap<Spanned<String>, Spanned<toml::Value>>;
 
 fn default_period_us() -> Spanned<u64> {
     Spanned::new(0..0, 1000)
@@ -431,10 +440,18 @@ struct Entry {
 }
 
 /// The template and the grid, ready to render one script per point.
-struct Template {
+struct Table {
     entries: Vec<Entry>,
-    /// Offset of the `[fault]` header, for errors that belong to the whole table.
+    /// Offset of the table's header, for errors that belong to the whole table.
     header: usize,
+    /// The fault's name when the table gives none.
+    default_name: String,
+}
+
+/// The swept fault and the extra faults, ready to render one script per point.
+struct Template {
+    fault: Table,
+    extras: Vec<Table>,
     seed: u64,
 }
 
@@ -455,41 +472,55 @@ fn reads_as(text: &str, v: &toml::Value) -> bool {
 
 impl Template {
     /// The script of one point and the map back to the campaign file.
-    fn render(&self, axes: &[Axis], p: FaultPoint, name: &str) -> (String, Vec<Segment>) {
-        let mut s = format!("version = 1\nseed = {}\n[[fault]]\n", self.seed);
+    /// The script of one point (the swept fault first, then the extra faults, so they
+    /// act after it) and the map back to the campaign file.
+    fn render(&self, axes: &[Axis], p: FaultPoint) -> (String, Vec<Segment>) {
+        let mut s = format!("version = 1\nseed = {}\n", self.seed);
         let mut segments = Vec::new();
-        let mut push = |s: &mut String, text: &str, campaign: usize, verbatim: bool| {
-            let start = s.len();
-            s.push_str(text);
-            segments.push(Segment {
-                script: start..s.len(),
-                campaign,
-                verbatim,
-            });
-        };
-        for e in &self.entries {
-            push(&mut s, &e.key, e.key_offset, false);
-            push(&mut s, " = ", e.value_offset, false);
-            push(&mut s, &e.value, e.value_offset, e.verbatim);
-            s.push('\n');
-        }
-        if !self.entries.iter().any(|e| e.key == "name") {
-            push(
-                &mut s,
-                &format!("name = {}", toml::Value::String(name.to_string())),
-                self.header,
-                false,
-            );
-            s.push('\n');
-        }
-        for (axis, &i) in axes.iter().zip(&p.at) {
-            if let Some(value) = &axis.script_values[i] {
-                push(&mut s, &format!("{} = {value}", axis.key), axis.span, false);
-                s.push('\n');
+        for (k, table) in std::iter::once(&self.fault).chain(&self.extras).enumerate() {
+            push_line(&mut s, &mut segments, &[("[[fault]]", table.header, false)]);
+            for e in &table.entries {
+                // Key and value map separately; the value byte for byte when verbatim.
+                push_line(
+                    &mut s,
+                    &mut segments,
+                    &[
+                        (&e.key, e.key_offset, false),
+                        (" = ", e.value_offset, false),
+                        (&e.value, e.value_offset, e.verbatim),
+                    ],
+                );
+            }
+            if !table.entries.iter().any(|e| e.key == "name") {
+                let name = toml::Value::String(table.default_name.clone());
+                let line = format!("name = {name}");
+                push_line(&mut s, &mut segments, &[(&line, table.header, false)]);
+            }
+            if k == 0 {
+                for (axis, &i) in axes.iter().zip(&p.at) {
+                    if let Some(value) = &axis.script_values[i] {
+                        let line = format!("{} = {value}", axis.key);
+                        push_line(&mut s, &mut segments, &[(&line, axis.span, false)]);
+                    }
+                }
             }
         }
         (s, segments)
     }
+}
+
+/// Appends one script line made of `(text, campaign offset, verbatim)` pieces.
+fn push_line(s: &mut String, segments: &mut Vec<Segment>, pieces: &[(&str, usize, bool)]) {
+    for &(text, campaign, verbatim) in pieces {
+        let start = s.len();
+        s.push_str(text);
+        segments.push(Segment {
+            script: start..s.len(),
+            campaign,
+            verbatim,
+        });
+    }
+    s.push('\n');
 }
 
 /// The campaign offset of a script error.
@@ -528,9 +559,11 @@ fn error_offset(e: &ScriptError, script: &str, segments: &[Segment], fallback: u
         })
 }
 
-/// The offset of the `[fault]` table header (lines may have spaces and comments).
-fn fault_header(text: &str) -> Option<usize> {
+/// The offset of the `n`-th table header `header` (`[fault]`, `[[extra_fault]]`; lines
+/// may have spaces and comments).
+fn table_header(text: &str, header: &str, n: usize) -> Option<usize> {
     let mut offset = 0;
+    let mut seen = 0;
     for line in text.split_inclusive('\n') {
         let t = line.trim_start();
         let compact: String = t
@@ -540,12 +573,45 @@ fn fault_header(text: &str) -> Option<usize> {
             .chars()
             .filter(|c| !c.is_whitespace())
             .collect();
-        if compact == "[fault]" {
-            return Some(offset + (line.len() - t.len()));
+        if compact == header {
+            if seen == n {
+                return Some(offset + (line.len() - t.len()));
+            }
+            seen += 1;
         }
         offset += line.len();
     }
     None
+}
+
+/// A table's entries in source order, each value copied from the campaign text when it
+/// reads back as the same value.
+fn table_entries(text: &str, table: &FaultTable) -> Vec<Entry> {
+    let mut keys: Vec<_> = table.iter().collect();
+    keys.sort_by_key(|(k, _)| k.span().start);
+    keys.into_iter()
+        .map(|(key, value)| {
+            let k = key.get_ref();
+            let span = value.span();
+            let source = text.get(span.clone()).unwrap_or("");
+            let verbatim = !source.is_empty() && reads_as(source, value.get_ref());
+            Entry {
+                key: if is_bare_key(k) {
+                    k.clone()
+                } else {
+                    toml::Value::String(k.clone()).to_string()
+                },
+                key_offset: key.span().start,
+                value: if verbatim {
+                    source.to_string()
+                } else {
+                    value.get_ref().to_string()
+                },
+                value_offset: span.start,
+                verbatim,
+            }
+        })
+        .collect()
 }
 
 /// Reads and checks a campaign; `file` names it in errors. Every grid point's script is
@@ -607,13 +673,10 @@ pub(super) fn load_campaign(text: &str, file: &str, rig_dbc: &dbc::Dbc) -> Resul
         }
     }
     let mut axes = Vec::with_capacity(3);
-    let header = fault_header(text).unwrap_or_else(|| {
-        c.fault
-            .keys()
-            .map(|k| k.span().start)
-            .min()
-            .unwrap_or_default()
-    });
+    let first_key = |t: &FaultTable| t.keys().map(|k| k.span().start).min();
+    let header = table_header(text, "[fault]", 0)
+        .or_else(|| first_key(&c.fault))
+        .unwrap_or_default();
     let grid_header = text.find("[grid]").unwrap_or(header);
     for (key, axis, absent_label) in [
         ("start", start_axis, format!("{:.3}", 0.0)),
@@ -663,11 +726,8 @@ pub(super) fn load_campaign(text: &str, file: &str, rig_dbc: &dbc::Dbc) -> Resul
         });
     }
 
-    // The template, in source order.
-    let mut entries = Vec::new();
-    let mut fault: Vec<_> = c.fault.iter().collect();
-    fault.sort_by_key(|(k, _)| k.span().start);
-    for (key, value) in fault {
+    // The template: the window and the swept parameter come from the grid.
+    for key in c.fault.keys() {
         let k = key.get_ref();
         if WINDOW_KEYS.contains(&k.as_str()) {
             return Err(at(
@@ -681,25 +741,19 @@ pub(super) fn load_campaign(text: &str, file: &str, rig_dbc: &dbc::Dbc) -> Resul
                 &format!("fault.{k} is swept by grid.{k}; remove it here"),
             ));
         }
-        let span = value.span();
-        let source = text.get(span.clone()).unwrap_or("");
-        let verbatim = !source.is_empty() && reads_as(source, value.get_ref());
-        entries.push(Entry {
-            key: if is_bare_key(k) {
-                k.clone()
-            } else {
-                toml::Value::String(k.clone()).to_string()
-            },
-            key_offset: key.span().start,
-            value: if verbatim {
-                source.to_string()
-            } else {
-                value.get_ref().to_string()
-            },
-            value_offset: span.start,
-            verbatim,
-        });
     }
+    let extras = c
+        .extra_fault
+        .iter()
+        .enumerate()
+        .map(|(n, t)| Table {
+            entries: table_entries(text, t),
+            header: table_header(text, "[[extra_fault]]", n)
+                .or_else(|| first_key(t))
+                .unwrap_or(header),
+            default_name: format!("extra_fault_{}", n + 1),
+        })
+        .collect();
     let fault_name = c
         .fault
         .get("name")
@@ -713,8 +767,12 @@ pub(super) fn load_campaign(text: &str, file: &str, rig_dbc: &dbc::Dbc) -> Resul
         .unwrap_or("")
         .to_string();
     let template = Template {
-        entries,
-        header,
+        fault: Table {
+            entries: table_entries(text, &c.fault),
+            header,
+            default_name: fault_name.clone(),
+        },
+        extras,
         seed: c.seed,
     };
 
@@ -728,7 +786,7 @@ pub(super) fn load_campaign(text: &str, file: &str, rig_dbc: &dbc::Dbc) -> Resul
     }
     let mut parsed = Vec::with_capacity(faults.len());
     for (i, &p) in faults.iter().enumerate() {
-        let (script_text, segments) = template.render(&axes, p, &fault_name);
+        let (script_text, segments) = template.render(&axes, p);
         let script = fault_scripts::parse(&script_text, Some(rig_dbc)).map_err(|e| {
             let offset = error_offset(&e, &script_text, &segments, header);
             // The template's own errors show at the first point; an error at a later

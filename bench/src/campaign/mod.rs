@@ -3,7 +3,8 @@
 //! its parameters) and a grid of start times, durations and optionally one numeric
 //! parameter of the fault; every grid point is one closed-loop run of the default rig
 //! on the simulated buses (`run_cmd::SimRig`, the `bench run --sim` loop). The file
-//! and how each point's script is built: [`file`].
+//! and how each point's script is built: [`file`]. Standard output goes through
+//! `output::outln!` (a closed pipe loses the text, never the files).
 //!
 //! The fault-free reference runs first. Each fault's four indicators are compared with
 //! it as a performance loss in percent of the reference, signed so that positive means
@@ -50,6 +51,7 @@ use clap::{Args, ValueEnum};
 use fault_scripts::Script;
 use serde_json::json;
 
+use crate::output::{self, out, outln};
 use crate::run_cmd::{SimRig, SimRunResult};
 use file::Campaign;
 use report::{INDICATORS, Row};
@@ -153,6 +155,10 @@ impl Progress {
 
 /// Runs `bench campaign`.
 pub fn run(args: CampaignArgs) -> Result<ExitCode> {
+    output::finish(run_campaign(args))
+}
+
+fn run_campaign(args: CampaignArgs) -> Result<ExitCode> {
     let (text, file) = match &args.file {
         Some(path) => (
             fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?,
@@ -257,8 +263,8 @@ pub fn run(args: CampaignArgs) -> Result<ExitCode> {
         )?;
     }
 
-    print!("{header}{tables_text}{verdict}");
-    println!(
+    out!("{header}{tables_text}{verdict}");
+    outln!(
         "wall time {:.2} s, {} runs (with the fault-free one), {:.1} runs/s on {} threads",
         elapsed.as_secs_f64(),
         done.len() + 1,
@@ -266,7 +272,7 @@ pub fn run(args: CampaignArgs) -> Result<ExitCode> {
         threads
     );
     if let Some(dir) = &args.out {
-        println!("files in {}", dir.display());
+        outln!("files in {}", dir.display());
     }
     if partial {
         eprintln!("stopped by Ctrl-C: results are partial");

@@ -40,7 +40,8 @@ fn losses_pct(x: &PaperIndicators, reference: &PaperIndicators) -> [f64; 4] {
     for k in 0..4 {
         let sign = if k == 2 { -1.0 } else { 1.0 };
         let denominator = r[k].abs().max(1e-12);
-        out[k] = sign * (x[k] - r[k]) / denominator * 100.0;
+        // `+ 0.0` turns -0 (an unchanged minimum) into 0.
+        out[k] = sign * (x[k] - r[k]) / denominator * 100.0 + 0.0;
     }
     out
 }
