@@ -462,8 +462,8 @@ pub(super) fn map_svg(
         "<text x=\"{left}\" y=\"46\" font-size=\"12\" fill=\"#444444\">{}</text>",
         xml(&sub)
     );
-    let stroke = if cell_w >= 8.0 {
-        " stroke=\"#ffffff\" stroke-width=\"0.5\""
+    let stroke = if cell_w >= 8.0 && cell_h >= 8.0 {
+        " stroke=\"#ffffff\" stroke-width=\"1\""
     } else {
         ""
     };
