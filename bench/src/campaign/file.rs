@@ -11,7 +11,9 @@
 //! rendered script keeps a map from its bytes back to the campaign's, so an error the
 //! parser reports at a line and column of the script is reported at the line and
 //! column of the campaign file where that text came from (an error in a swept value
-//! points at its grid axis and names the grid point).
+//! points at its grid axis and names the grid point). A value whose text does not
+//! read back as itself (dotted keys, a `[fault.when]` sub-table) is rendered from its
+//! parsed form instead; its errors point at where it starts.
 //!
 //! `[[extra_fault]]` tables (optional) are whole fault-script faults added to every
 //! run after the swept one, with their own window (default: the whole run), e.g. a
@@ -677,7 +679,7 @@ pub(super) fn load_campaign(text: &str, file: &str, rig_dbc: &dbc::Dbc) -> Resul
     let header = table_header(text, "[fault]", 0)
         .or_else(|| first_key(&c.fault))
         .unwrap_or_default();
-    let grid_header = text.find("[grid]").unwrap_or(header);
+    let grid_header = table_header(text, "[grid]", 0).unwrap_or(header);
     for (key, axis, absent_label) in [
         ("start", start_axis, format!("{:.3}", 0.0)),
         ("duration", duration_axis, String::new()),
