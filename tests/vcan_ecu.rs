@@ -10,9 +10,9 @@
 //! and the replay must give the recorded yaw rate bit for bit before its sideslip is
 //! used.
 //!
-//! The plant runs at a 5 ms period here (the VM runs debug builds under TCG, about
-//! 1.4 ms per model step; see `integration_tests::vcan::PERIOD_US`), so the in-process
-//! run uses 5 ms steps too. Built only with the `vcan-tests` feature; runs in
+//! The plant runs at a 5 ms period here (the emulated guest's wake-up latency makes
+//! 1 ms miss periods; see `integration_tests::vcan::PERIOD_US`), so the in-process
+//! run uses the same steps. Built only with the `vcan-tests` feature; runs in
 //! deploy/vcan-vm.
 
 use std::path::Path;
@@ -21,7 +21,7 @@ use std::time::Duration;
 
 use integration_tests::rig::{assert_indicators_agree, print_indicators, rig_closed_loop};
 use integration_tests::vcan::{
-    MAX_STEP_GAP_S, PERIOD_US, assert_interfaces, bench_bin, first_undisturbed_run,
+    MAX_STEP_GAP_S, PERIOD_US, assert_interfaces, bench_bin, first_undisturbed_run, period_s,
 };
 use rt_plant::ecu::VdcParams;
 use rt_plant::ecu::closed_loop::ClosedLoopOptions;
@@ -69,7 +69,7 @@ fn replay(trace_csv: &Path, params: &VehicleParams, speed: f64) -> Trace {
         "the plant skipped periods: the replay would not match"
     );
     // The plant steps its model by exactly one period each time.
-    let dt = PERIOD_US.parse::<f64>().unwrap() * 1e-6;
+    let dt = period_s();
     let mut vehicle = Vehicle::new(params.clone(), speed);
     let mut trace = Trace::with_capacity(rows.len());
     let mut worst: f64 = 0.0;
@@ -214,7 +214,7 @@ fn run_and_compare(attempt: usize) -> Result<(), f64> {
         &params,
         maneuver.initial_speed_kmh / 3.6,
     );
-    maneuver.step_s = 0.005;
+    maneuver.step_s = period_s();
     let options = ClosedLoopOptions {
         vdc: Some(VdcParams::default()),
         // The rig's plant applies the VDC's requests as they come (no ABS there).

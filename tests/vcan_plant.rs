@@ -26,7 +26,7 @@ use std::time::{Duration, Instant};
 use dbc::codec::DatabaseCodec;
 use integration_tests::candump::{Candump, LINGER, LoggedFrame, parse_candump_log, send_until};
 use integration_tests::rig::{bench_dbc_from_disk, crc8_j1850_bitwise};
-use integration_tests::vcan::{PERIOD_US, bench_bin};
+use integration_tests::vcan::{PERIOD_US, bench_bin, period_s};
 
 /// Sent until candump shows it: its socket is bound then.
 const MARKER_ID: u32 = 0x7FF;
@@ -170,17 +170,18 @@ fn plant_on_vcan_sends_the_models_values_on_the_dbc_cycles() {
     let trace = Csv::read(&can_dir.join("trace.csv"));
     let summary = std::fs::read_to_string(can_dir.join("summary.json")).expect("summary.json");
     assert!(summary.contains("\"wakeup_latency\""), "{summary}");
-    // 600 grid periods in 3 s: each one either ran or was skipped (the default skip
+    // 3 s of grid periods: each one either ran or was skipped (the default skip
     // policy, when the guest stalled).
+    let grid_periods = (3.0 / period_s()).round() as usize;
     let skipped: f64 = trace.rows.iter().map(|r| trace.num(r, "skipped")).sum();
     assert_eq!(
         trace.rows.len() + skipped as usize,
-        600,
+        grid_periods,
         "periods run + skipped"
     );
     assert!(
-        trace.rows.len() >= 300,
-        "the guest was too slow to say anything: {} of 600 periods ran",
+        trace.rows.len() * 2 >= grid_periods,
+        "the guest was too slow to say anything: {} of {grid_periods} periods ran",
         trace.rows.len()
     );
 
@@ -257,7 +258,7 @@ fn plant_on_vcan_sends_the_models_values_on_the_dbc_cycles() {
         // Intervals between frames sent one cycle apart on the grid; those around a
         // stall of the guest (a due point served late, or several collapsed into one
         // by the skip policy) are reported but left out of the mean.
-        let cycle_periods = (cycle_ms * 1000.0 / PERIOD_US.parse::<f64>().unwrap()) as u64;
+        let cycle_periods = (cycle_ms * 1e-3 / period_s()).round() as u64;
         let mut all = Vec::new();
         let mut clean = Vec::new();
         for (w, r) in frames.windows(2).zip(rows.windows(2)) {
@@ -396,7 +397,7 @@ fn plant_stops_safely_with_a_clear_error_when_the_interface_goes_down() {
         .stderr(Stdio::piped())
         .spawn()
         .expect("bench starts");
-    // Let it run 2 s (about 400 periods), then pull the interface.
+    // Let it run 2 s, then pull the interface.
     let trace = dir.join("trace.csv");
     let start = Instant::now();
     std::thread::sleep(Duration::from_secs(2));

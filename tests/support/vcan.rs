@@ -23,13 +23,39 @@ pub fn assert_interfaces(interfaces: &[&str]) {
     }
 }
 
-/// The plant's loop period in the VM: 5 ms, not the default 1 ms. The VM runs the
-/// debug build of `bench` under TCG (no KVM), where one model step costs about 1.4 ms
-/// (measured: `bench rig plant --sim --duration 1` takes 1.39 s in the guest, 0.11 s
-/// for the release build), so a 1 kHz loop cannot keep up there; 5 ms divides both
-/// cycle times (10, 20 ms). The 1 kHz timing is measured on the host
-/// (tests/bench/loop-latency).
+/// The plant's loop period in the VM: 5 ms, not the default 1 ms; 5 ms divides the
+/// DBC's cycle times (10, 20 ms), so frames stay on their cycles.
+///
+/// Not because of compute time: with the dev profile at opt-level 1, a step of the
+/// test build of `bench` costs p50 110 to 280 us in the guest at 1 ms (11 to 28 % of
+/// the period), 225 to 400 us at 5 ms. The limit is the emulated guest's wake-up
+/// latency, which no code of ours can change: cyclictest in the same VM runs (same
+/// interval, same SCHED_OTHER scheduling as the plant) shows p50 140 to 320 us, p99
+/// 1.1 to 7.2 ms, max 9 to 86 ms, at either period, and the plant's own wake-up
+/// latency follows it (p50 160 to 330 us, p99 2.9 to 8.9 ms). At 1 ms that tail
+/// turns into missed periods; at 5 ms far fewer (three VM runs, 2026-12-13):
+///
+/// | run                                         | at 1 ms                       | at 5 ms          |
+/// | ------------------------------------------- | ----------------------------- | ---------------- |
+/// | `rig plant`, 10 s, skip policy, candump on  | 558 to 4223 of 10000 skipped  | 11 to 63 of 2000 |
+/// | `ecu vdc` + `rig plant --overrun warn`, 5 s | 1708 to 2255 of 5000 overran  | 22 to 53 of 1000 |
+/// | `bench run --b1 vcan0 --b2 vcan1`, 5 s      | 196 to 530 of 5000 overran    | 3 to 21 of 1000  |
+///
+/// and the suite at 1 ms failed 2 of 3 runs in a row (vcan_plant: only 50 of 292
+/// YRS_Data intervals one cycle apart on the grid, under the third its assertion
+/// asks for; and 2998 trace periods run + skipped of 3000, a stall in the run's last
+/// periods), where at 5 ms it passes. Numbers: `deploy/vcan-vm/plant-period.sh` (its
+/// header gives the `deploy/vcan-vm/run` command). The 1 kHz timing is measured on
+/// the host (tests/bench/loop-latency).
 pub const PERIOD_US: &str = "5000";
+
+/// [`PERIOD_US`] in seconds, for the counts and steps the tests derive from it.
+pub fn period_s() -> f64 {
+    PERIOD_US
+        .parse::<f64>()
+        .expect("PERIOD_US is a number of microseconds")
+        / 1e6
+}
 
 /// The longest gap between two VDC steps (10 ms apart) for a run to count: beyond it
 /// the emulated guest stalled long enough for the VDC's 50 ms input diagnostics to
