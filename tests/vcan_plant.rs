@@ -171,11 +171,23 @@ fn plant_on_vcan_sends_the_models_values_on_the_dbc_cycles() {
     let summary = std::fs::read_to_string(can_dir.join("summary.json")).expect("summary.json");
     assert!(summary.contains("\"wakeup_latency\""), "{summary}");
     // 3 s of grid periods: each one either ran or was skipped (the default skip
-    // policy, when the guest stalled).
+    // policy, when the guest stalled). The rows say how many were skipped before each
+    // of them; a stall over the last periods ends the run with skips no row follows,
+    // which only the summary's count has.
     let grid_periods = (3.0 / period_s()).round() as usize;
-    let skipped: f64 = trace.rows.iter().map(|r| trace.num(r, "skipped")).sum();
+    let skipped_before_rows: f64 = trace.rows.iter().map(|r| trace.num(r, "skipped")).sum();
+    let summary_json: serde_json::Value =
+        serde_json::from_str(&summary).expect("summary.json is JSON");
+    let skipped = summary_json["timing"]["skipped_periods"]
+        .as_u64()
+        .unwrap_or_else(|| panic!("no timing.skipped_periods in {summary}"))
+        as usize;
+    assert!(
+        skipped >= skipped_before_rows as usize,
+        "summary skipped {skipped}, rows say {skipped_before_rows} before them"
+    );
     assert_eq!(
-        trace.rows.len() + skipped as usize,
+        trace.rows.len() + skipped,
         grid_periods,
         "periods run + skipped"
     );

@@ -101,6 +101,29 @@ pub fn realtime_now() -> Duration {
     read_clock(libc::CLOCK_REALTIME)
 }
 
+/// A CLOCK_MONOTONIC reading and the CLOCK_REALTIME reading of the same instant:
+/// realtime is read before and after, and the pair with the tightest bracket of three
+/// tries is kept (its midpoint), so a preemption between the reads does not skew the
+/// conversion between the two clocks. Returns `(monotonic, realtime)`.
+pub fn clock_pair() -> (Duration, Duration) {
+    let mut best: Option<(Duration, Duration, Duration)> = None; // (width, mono, real)
+    for _ in 0..3 {
+        let before = realtime_now();
+        let mono = monotonic_now();
+        let after = realtime_now();
+        let width = after.saturating_sub(before);
+        let real = before + width / 2;
+        if best.is_none_or(|(w, _, _)| width < w) {
+            best = Some((width, mono, real));
+        }
+        if width < Duration::from_micros(5) {
+            break;
+        }
+    }
+    let (_, mono, real) = best.expect("three tries were made");
+    (mono, real)
+}
+
 /// Real time on `CLOCK_MONOTONIC`; the epoch is the instant of creation.
 #[derive(Debug, Clone)]
 pub struct WallClock {

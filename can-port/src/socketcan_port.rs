@@ -45,7 +45,7 @@ use socketcan::{
     SocketOptions, id::FdFlags,
 };
 
-use crate::clock::{MonotonicEpoch, monotonic_now, realtime_now};
+use crate::clock::{MonotonicEpoch, clock_pair};
 use crate::frame::{CanFrame, FD_LENGTHS, FrameKind};
 use crate::port::{BusEvent, CanPort, PortCounters, PortError, Received, SendError};
 
@@ -224,29 +224,6 @@ fn classify(e: &io::Error) -> ErrnoClass {
         return ErrnoClass::WouldBlock;
     }
     classify_errno(e.raw_os_error())
-}
-
-/// A CLOCK_MONOTONIC reading and the CLOCK_REALTIME reading of the same instant:
-/// realtime is read before and after, and the pair with the tightest bracket of three
-/// tries is kept (its midpoint), so a preemption between the reads does not skew the
-/// conversion.
-fn clock_pair() -> (Duration, Duration) {
-    let mut best: Option<(Duration, Duration, Duration)> = None; // (width, mono, real)
-    for _ in 0..3 {
-        let before = realtime_now();
-        let mono = monotonic_now();
-        let after = realtime_now();
-        let width = after.saturating_sub(before);
-        let real = before + width / 2;
-        if best.is_none_or(|(w, _, _)| width < w) {
-            best = Some((width, mono, real));
-        }
-        if width < Duration::from_micros(5) {
-            break;
-        }
-    }
-    let (_, mono, real) = best.expect("three tries were made");
-    (mono, real)
 }
 
 /// `SO_RXQ_OVFL`: every received datagram carries the socket's drop count so far.

@@ -377,7 +377,10 @@ fn candump_sees_the_frames_we_send() {
         })
         .next()
         .expect("our port did not get the frame candump printed");
-    let offset = can_port::clock::realtime_now() - can_port::clock::monotonic_now();
+    // One instant on both clocks, read as a tight pair: two separate reads would add
+    // any guest stall between them to the offset (seen once: 2.8 ms).
+    let (mono, real) = can_port::clock::clock_pair();
+    let offset = real - mono;
     let ours_realtime = epoch.as_monotonic() + ours + offset;
     let diff = ours_realtime.abs_diff(stamp);
     println!("candump stamp {stamp:?}, ours {ours_realtime:?}, diff {diff:?}");
