@@ -92,8 +92,14 @@ fn run_and_compare(attempt: usize, sim: &Value) -> Result<(), f64> {
     std::fs::create_dir_all(&dir).unwrap();
     // candump must be listening before frames flow.
     let dump = Candump::start_listening(&["vcan0"]);
-    let (_, can) = bench_run(&["--b1", "vcan0", "--b2", "vcan1"], &dir.join("out"));
+    let (_, can) = bench_run(
+        &["--b1", "vcan0", "--b2", "vcan1", "--rt-priority", "10"],
+        &dir.join("out"),
+    );
     let [sas, yrs, wss, brake] = count_by_id(dump);
+    // The guest runs as root: the loop got what --rt-priority asks for.
+    assert_eq!(can["rt"]["fifo_priority"], 10, "rt setup: {}", can["rt"]);
+    assert_eq!(can["rt"]["memory_locked"], true, "rt setup: {}", can["rt"]);
     println!(
         "candump vcan0: SAS_Data {sas}, YRS_Data {yrs}, WSS_Data {wss}, VDC_BrakeRequest {brake}"
     );
