@@ -243,7 +243,10 @@ fn run_vdc(args: VdcArgs) -> Result<ExitCode> {
     };
 
     let mut clock = WallClock::new();
-    let mut port = SocketCanPort::open_default(&args.can, clock.epoch())?;
+    // The port error's text names the interface and the OS error already (with `?` the
+    // OS error would be printed twice, once more as the source).
+    let mut port = SocketCanPort::open_default(&args.can, clock.epoch())
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
     let cycle = node.cycle();
     let end = args.duration.map(Duration::from_secs_f64);
     outln!(
@@ -318,7 +321,8 @@ fn run_vdc(args: VdcArgs) -> Result<ExitCode> {
         outln!("log: {rows} rows, {log_dropped} dropped");
     }
     if let Some(e) = failure {
-        return Err(e).context(format!("CAN interface {}", args.can));
+        // Each port error names the interface; its Display carries the OS error.
+        return Err(anyhow::anyhow!("{e}"));
     }
     Ok(ExitCode::SUCCESS)
 }

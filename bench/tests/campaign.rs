@@ -669,7 +669,11 @@ fn bad_campaign_files_name_file_line_and_column() {
         let out = bench(&["campaign", &file, "--out", dir.join("o").to_str().unwrap()]);
         assert!(!out.status.success(), "accepted:\n{text}");
         assert!(!dir.join("o").exists(), "files written for a bad campaign");
-        (file, String::from_utf8_lossy(&out.stderr).into_owned())
+        let err = String::from_utf8_lossy(&out.stderr).into_owned();
+        // One `error: ` in front of the position, not a second one after it.
+        assert!(err.starts_with(&format!("error: {file}:")), "{err}");
+        assert_eq!(err.matches("error:").count(), 1, "{err}");
+        (file, err)
     };
 
     let (file, err) = fails(&SMALL.replace("seed = 0", "seed = 0\nspeed = 3"));

@@ -190,13 +190,13 @@ fn describe(axes: &[Axis], p: FaultPoint) -> String {
     parts.join(", ")
 }
 
-/// `file:line:col: error: message` for a byte offset into `text`.
+/// `file:line:col: message` for a byte offset into `text` (main adds the one `error: `).
 pub(super) fn located(file: &str, text: &str, offset: usize, message: &str) -> anyhow::Error {
     let offset = offset.min(text.len());
     let before = &text[..offset];
     let line = before.matches('\n').count() + 1;
     let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
-    anyhow::anyhow!("{file}:{line}:{column}: error: {message}")
+    anyhow::anyhow!("{file}:{line}:{column}: {message}")
 }
 
 /// Whole nanoseconds of a time in seconds, if it is one.

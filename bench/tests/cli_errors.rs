@@ -1,0 +1,70 @@
+//! The error texts of `bench` as a user sees them: `error: ` once, in front, and the
+//! OS reason once, for every command that opens a CAN interface (an interface name that
+//! exists on no host, so the open fails the same way with or without kernel CAN) and
+//! for a missing campaign file. Exit status 2, as bench/src/main.rs returns for errors.
+
+use std::process::{Command, Stdio};
+
+const BENCH: &str = env!("CARGO_BIN_EXE_bench");
+
+/// Names no host has (at most 15 characters, so the kernel checks the name, not its
+/// length); two, as the gateway and the rig refuse one interface for both branches.
+const MISSING_IFACE: &str = "nosuchcan7";
+const OTHER_MISSING_IFACE: &str = "nosuchcan8";
+
+fn failing(args: &[&str]) -> String {
+    let out = Command::new(BENCH)
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .stdin(Stdio::null())
+        .output()
+        .expect("run bench");
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(out.status.code(), Some(2), "bench {args:?}: {stderr}");
+    assert!(stderr.starts_with("error: "), "bench {args:?}: {stderr}");
+    assert_eq!(
+        stderr.matches("error:").count(),
+        1,
+        "bench {args:?}: {stderr}"
+    );
+    stderr
+}
+
+#[test]
+fn a_missing_interface_is_named_once_with_the_os_reason_once() {
+    let script = "../fault-scripts/examples/c1_cut.toml";
+    let cases: [&[&str]; 4] = [
+        &["ecu", "vdc", "--can", MISSING_IFACE, "--duration", "0.1"],
+        &["rig", "plant", "--can", MISSING_IFACE, "--duration", "0.1"],
+        &[
+            "gateway",
+            "--b1",
+            MISSING_IFACE,
+            "--b2",
+            OTHER_MISSING_IFACE,
+            "--script",
+            script,
+            "--duration",
+            "0.1",
+        ],
+        &["run", "--b1", MISSING_IFACE, "--b2", OTHER_MISSING_IFACE],
+    ];
+    for args in cases {
+        let stderr = failing(args);
+        assert!(
+            stderr.contains(MISSING_IFACE) || stderr.contains(OTHER_MISSING_IFACE),
+            "bench {args:?}: names the interface: {stderr}"
+        );
+        assert_eq!(
+            stderr.matches("(os error").count(),
+            1,
+            "bench {args:?}: the OS reason once: {stderr}"
+        );
+    }
+}
+
+#[test]
+fn a_missing_campaign_file_is_named() {
+    let stderr = failing(&["campaign", "no/such/campaign.toml"]);
+    assert!(stderr.contains("no/such/campaign.toml"), "{stderr}");
+}
