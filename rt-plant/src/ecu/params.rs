@@ -176,6 +176,19 @@ fn non_negative(key: &'static str, v: f64) -> Check {
     }
 }
 
+/// Longest time a calibration may give [s] (11.6 days, longer than any run): the
+/// ECUs turn these into `Duration`s, which cannot hold much beyond 1.8e19 s.
+const MAX_TIME_S: f64 = 1e6;
+
+/// A time [s] in `0..=MAX_TIME_S`.
+fn time_s(key: &'static str, v: f64) -> Check {
+    non_negative(key, v)?;
+    if v > MAX_TIME_S {
+        return Err((key, format!("must be at most {MAX_TIME_S} s, got {v}")));
+    }
+    Ok(())
+}
+
 fn located(text: &str, file: &str, (key, message): (&'static str, String)) -> ParamError {
     let (line, column) = locate_key(text, key).unwrap_or((0, 0));
     ParamError::NonPhysical {
@@ -289,7 +302,7 @@ impl VdcParams {
         positive("brakes.rise_bar_per_s", b.rise_bar_per_s)?;
         positive("brakes.fall_bar_per_s", b.fall_bar_per_s)?;
         let d = &self.diagnostics;
-        non_negative("diagnostics.recovery_s", d.recovery_s)?;
+        time_s("diagnostics.recovery_s", d.recovery_s)?;
         for (t_key, r_key, s) in [
             (
                 "diagnostics.steer.intervention_threshold_s",
@@ -312,7 +325,7 @@ impl VdcParams {
                 &d.wheel_speeds,
             ),
         ] {
-            non_negative(t_key, s.intervention_threshold_s)?;
+            time_s(t_key, s.intervention_threshold_s)?;
             positive(r_key, s.max_abs)?;
         }
         Ok(())
@@ -391,6 +404,31 @@ mod tests {
             .to_string();
         assert!(err.starts_with("vdc.toml:"), "{err}");
         assert!(err.contains("wobble"), "{err}");
+    }
+
+    #[test]
+    fn times_beyond_a_duration_are_refused_not_a_panic_later() {
+        // Found by rt-plant/tests/fuzz_inputs.rs: `recovery_s = 1e308` loaded, then
+        // `Vdc::new` panicked in `Duration::from_secs_f64`.
+        for (from, to) in [
+            ("recovery_s = 0.05", "recovery_s = 1e308"),
+            (
+                "intervention_threshold_s = 0.05",
+                "intervention_threshold_s = 1e20",
+            ),
+        ] {
+            assert!(DEFAULT_VDC_TOML.contains(from), "{from}");
+            let text = DEFAULT_VDC_TOML.replacen(from, to, 1);
+            let err = VdcParams::from_toml_str(&text, "vdc.toml")
+                .unwrap_err()
+                .to_string();
+            let line = text.lines().position(|l| l.starts_with(to)).unwrap() + 1;
+            assert!(err.starts_with(&format!("vdc.toml:{line}:")), "{err}");
+            assert!(err.contains("at most 1000000 s"), "{err}");
+        }
+        let text = DEFAULT_VDC_TOML.replacen("recovery_s = 0.05", "recovery_s = 1e6", 1);
+        let p = VdcParams::from_toml_str(&text, "vdc.toml").unwrap();
+        crate::ecu::Vdc::new(p);
     }
 
     #[test]
