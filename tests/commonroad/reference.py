@@ -131,7 +131,7 @@ def mb_unsprung_yaw(x, u, p):
 
 def run(model, amplitude_deg):
     with iso_camber(model == "mb_consistent"):
-        return run_model(model, amplitude_deg)
+        return run_model(model, amplitude_deg)[0]
 
 
 def wheel_loads(x, p):
@@ -174,24 +174,8 @@ def steady_state_checks(model, amplitude_deg):
     the whole car's; the residual about the whole car's centre is then
     -x_cg * sum(F_y) = -x_cg * m * a_y, reported next to the front axle's moment.
     """
-    p = parameters_vehicle2()
-    p.steering.v_max = 10.0
-    p.steering.v_min = -10.0
-    f = vehicle_dynamics_mb if model == "mb" else mb_unsprung_yaw
-    x = init_mb([0.0, 0.0, 0.0, SPEED, 0.0, 0.0, 0.0], p)
-    amplitude = math.radians(amplitude_deg)
-    integral = held = 0.0
-    steps = int(round(DURATION / DT))
     with iso_camber(model == "mb_consistent"):
-        for n in range(steps):
-            t = n * DT
-            speed = math.hypot(x[3], x[10])
-            if t < START - 1e-9:
-                error = SPEED - speed
-                held = KP * error + integral
-                integral += KI * error * DT
-            u = [steer_rate_road(t, amplitude), held]
-            x, _ = rk4(f, x, u, p)
+        _, (x, u, p, f) = run_model(model, amplitude_deg)
         dx = f(list(x), u, p)
         tyre = mb_module.tireModel
         loads = wheel_loads(x, p)
@@ -286,7 +270,7 @@ def run_model(model, amplitude_deg):
                 break
     out["model"] = model
     out["amplitude_deg"] = amplitude_deg
-    return out
+    return out, (x, u, p, f)
 
 
 def main():
