@@ -60,8 +60,28 @@ fn main() -> ExitCode {
     match result {
         Ok(code) => code,
         Err(err) => {
-            eprintln!("error: {err:#}");
+            eprintln!("error: {}", render_error(&err));
             ExitCode::from(2)
         }
     }
+}
+
+/// The error and its causes as one line, `error` said once: a cause whose text is
+/// already in the message is left out (library errors that print their OS error also
+/// return it as their source), and a located diagnostic's own `error: ` after its
+/// position (`file:line:col: error: ...`, as `bench dbc check` prints it) is dropped,
+/// since the line already starts with `error: `.
+fn render_error(err: &anyhow::Error) -> String {
+    let mut text = String::new();
+    for cause in err.chain() {
+        let message = cause.to_string();
+        if text.contains(&message) {
+            continue;
+        }
+        if !text.is_empty() {
+            text.push_str(": ");
+        }
+        text.push_str(&message);
+    }
+    text.replacen(": error: ", ": ", 1)
 }

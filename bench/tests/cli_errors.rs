@@ -68,3 +68,48 @@ fn a_missing_campaign_file_is_named() {
     let stderr = failing(&["campaign", "no/such/campaign.toml"]);
     assert!(stderr.contains("no/such/campaign.toml"), "{stderr}");
 }
+
+#[test]
+fn a_missing_parameter_or_dbc_file_gives_its_os_reason_once() {
+    let cases: [&[&str]; 4] = [
+        &["plant", "run", "--vehicle", "no/such/vehicle.toml"],
+        &["ecu", "sim", "--abs-params", "no/such/abs.toml"],
+        &["rig", "plant", "--sim", "--dbc", "no/such/bench.dbc"],
+        &["dbc", "decode", "no/such/bench.dbc"],
+    ];
+    for args in cases {
+        let stderr = failing(args);
+        assert!(stderr.contains("no/such/"), "bench {args:?}: {stderr}");
+        assert_eq!(
+            stderr.matches("(os error").count(),
+            1,
+            "bench {args:?}: the OS reason once: {stderr}"
+        );
+    }
+}
+
+#[test]
+fn a_dbc_syntax_error_says_error_once_before_its_position() {
+    let dir = std::env::temp_dir().join(format!("cli_errors_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let file = dir.join("bad.dbc");
+    std::fs::write(&file, "VERSION \"\"\nBO_ 1 M: 8 X\nBO_ x\n").expect("write bad.dbc");
+    let path = file.to_str().expect("UTF-8 path");
+    let cases: [&[&str]; 3] = [
+        &["dbc", "dump", path],
+        &["ecu", "sim", "--dbc", path],
+        &["rig", "plant", "--sim", "--dbc", path],
+    ];
+    for args in cases {
+        let stderr = failing(args);
+        assert!(
+            stderr.contains(&format!("{path}:3:5: expected message id")),
+            "bench {args:?}: the position, then the message: {stderr}"
+        );
+        assert!(
+            stderr.contains("  | BO_ x"),
+            "bench {args:?}: the source line: {stderr}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
