@@ -96,6 +96,17 @@ pub struct RunArgs {
     /// Fault script for the gateway (default: pass everything through).
     #[arg(long, value_name = "FAULTS.toml")]
     script: Option<PathBuf>,
+    /// Network DBC (default: the embedded deploy/rig/bench.dbc). The emulated VDC needs
+    /// the rig's messages; with real ECUs on another network, give their DBC, the
+    /// plant's --map for it, and --no-vdc.
+    #[arg(long, value_name = "FILE.dbc")]
+    dbc: Option<PathBuf>,
+    /// The plant's signal mapping (default: the embedded deploy/rig/plant-map.toml).
+    #[arg(long, value_name = "FILE.toml")]
+    map: Option<PathBuf>,
+    /// Vehicle parameter TOML (default: the embedded BMW 320i).
+    #[arg(long, value_name = "FILE.toml")]
+    vehicle: Option<PathBuf>,
     /// Seed of the script's random faults (default: the script's `seed`).
     #[arg(long, value_name = "N")]
     seed: Option<u64>,
@@ -194,6 +205,8 @@ struct Rig {
     node: Option<VdcNode>,
     engine: Engine,
     periods: u64,
+    /// The simulated buses' bit rate [bit/s] (the DBC's Baudrate, or 500 kbit/s).
+    bitrate: u32,
 }
 
 fn load_maneuver(arg: Option<&str>) -> Result<Maneuver> {
@@ -224,15 +237,26 @@ fn run_rig(args: RunArgs) -> Result<ExitCode> {
         bail!("--period-us must be at least 1");
     }
     let period = Duration::from_micros(args.period_us);
-    let dbc_name = "<embedded deploy/rig/bench.dbc>";
-    let dbc = dbc::parse(DEFAULT_DBC, dbc_name)?.dbc;
-    let io = map::compile(
-        DEFAULT_MAP_TOML,
-        "<embedded deploy/rig/plant-map.toml>",
-        &dbc,
-        period,
-    )?;
-    let params = VehicleParams::default();
+    let (dbc, dbc_name) = match &args.dbc {
+        Some(path) => (dbc::load(path)?.dbc, path.display().to_string()),
+        None => {
+            let name = "<embedded deploy/rig/bench.dbc>";
+            (dbc::parse(DEFAULT_DBC, name)?.dbc, name.to_string())
+        }
+    };
+    let io = match &args.map {
+        Some(path) => map::load(path, &dbc, period)?,
+        None => map::compile(
+            DEFAULT_MAP_TOML,
+            "<embedded deploy/rig/plant-map.toml>",
+            &dbc,
+            period,
+        )?,
+    };
+    let params = match &args.vehicle {
+        Some(path) => VehicleParams::from_file(path)?,
+        None => VehicleParams::default(),
+    };
     let maneuver = load_maneuver(args.maneuver.as_deref())?;
     let (maneuver, _) = rt_plant::sim::resolve(&params, &maneuver)?;
     let (script, seed) = match &args.script {
@@ -256,7 +280,10 @@ fn run_rig(args: RunArgs) -> Result<ExitCode> {
     let node = if args.no_vdc {
         None
     } else {
-        Some(VdcNode::new(&dbc, dbc_name, VdcParams::default())?)
+        Some(
+            VdcNode::new(&dbc, &dbc_name, VdcParams::default())
+                .context("the emulated VDC needs the rig's messages (or run with --no-vdc)")?,
+        )
     };
     let periods = (maneuver.duration_s / period.as_secs_f64()).round() as u64;
     let config = LoopConfig {
@@ -266,11 +293,14 @@ fn run_rig(args: RunArgs) -> Result<ExitCode> {
         brakes_from_can: true,
     };
     let plant = PlantLoop::new(config, io, params.clone(), &maneuver);
+    let bitrate = dbc.baudrate().unwrap_or(500_000);
+    SimConfig::classic(bitrate).with_context(|| format!("{dbc_name}: the Baudrate"))?;
     let rig = Rig {
         plant,
         node,
         engine: Engine::with_seed(&script, seed),
         periods,
+        bitrate,
     };
 
     let stop = Arc::new(AtomicBool::new(false));
@@ -409,7 +439,7 @@ where
 }
 
 fn run_sim(mut rig: Rig, stop: &AtomicBool) -> (PlantLoop, LoopOutcome, CollectSink) {
-    let config = SimConfig::classic(500_000).expect("500 kbit/s is a valid classic rate");
+    let config = SimConfig::classic(rig.bitrate).expect("checked when the rig was built");
     let b1 = SimBus::new(config);
     let b2 = SimBus::new(config);
     let mut plant_port = b2.add_node("plant");
@@ -881,6 +911,7 @@ impl SimRig {
             node: Some(node),
             engine: Engine::with_seed(script, seed),
             periods: self.periods,
+            bitrate: self.dbc.baudrate().unwrap_or(500_000),
         };
         let (_plant, outcome, sink) = run_sim(rig, stop);
         if let Some(e) = &outcome.error {
