@@ -35,6 +35,9 @@ use fault_scripts::{Script, ScriptError};
 use serde::Deserialize;
 use toml::Spanned;
 
+/// Most grid points of a campaign, all axes together (the limit of one axis, too).
+const MAX_GRID_POINTS: usize = 1_000_000;
+
 /// Template keys the campaign sets itself.
 const WINDOW_KEYS: [&str; 2] = ["start", "duration"];
 /// Template keys that name things rather than quantities; they cannot be swept.
@@ -778,6 +781,20 @@ pub(super) fn load_campaign(text: &str, file: &str, rig_dbc: &dbc::Dbc) -> Resul
         seed: c.seed,
     };
 
+    // Each axis is limited, and so is their product: every point's script is parsed
+    // and kept here, before any run.
+    let sizes: Vec<usize> = axes.iter().map(Axis::len).collect();
+    let points = sizes.iter().try_fold(1usize, |n, &k| n.checked_mul(k));
+    if points.is_none_or(|n| n > MAX_GRID_POINTS) {
+        let product: Vec<String> = sizes.iter().map(usize::to_string).collect();
+        return Err(at(
+            grid_header,
+            &format!(
+                "grid: {} points in all (limit {MAX_GRID_POINTS})",
+                product.join(" x ")
+            ),
+        ));
+    }
     let mut faults = Vec::new();
     for s in 0..axes[0].len() {
         for d in 0..axes[1].len() {
@@ -845,6 +862,27 @@ mod tests {
         assert_eq!(parameter_axis("copies", &v).unwrap(), ["1", "2", "4"]);
         let v = Spanned::new(0..0, toml::Value::Array(vec![2.into(), 1.into()]));
         assert!(parameter_axis("copies", &v).is_err());
+    }
+
+    #[test]
+    fn the_whole_grid_is_limited_not_only_each_axis() {
+        // Found by the campaign fuzz (fuzz_tests.rs): 11 starts x 250006 values, each
+        // axis within its limit, loaded 2750066 scripts for 40 s before any run.
+        let text = include_str!("../../../deploy/campaigns/yrs_yaw_offset.toml").replacen(
+            "value = { from = -20.0, to = 20.0, step = 4.0 }",
+            "value = { from = -20.0, to = 1000000.0, step = 4.0 }",
+            1,
+        );
+        assert!(text.contains("to = 1000000.0"));
+        let err = load_campaign(&text, "c.toml", &rt_plant::ecu::wire::rig_dbc())
+            .err()
+            .expect("refused")
+            .to_string();
+        let line = text.lines().position(|l| l == "[grid]").unwrap() + 1;
+        assert_eq!(
+            err,
+            format!("c.toml:{line}:1: grid: 11 x 1 x 250006 points in all (limit 1000000)")
+        );
     }
 
     #[test]

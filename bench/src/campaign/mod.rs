@@ -36,6 +36,8 @@
 //! folded into each cell by taking its largest loss.
 
 mod file;
+#[cfg(test)]
+mod fuzz_tests;
 mod report;
 
 use std::fs;
