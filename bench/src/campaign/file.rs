@@ -55,9 +55,9 @@ const NOT_SWEEPABLE: [&str; 6] = [
 struct CampaignFile {
     name: String,
     #[serde(default)]
-    maneuver: Option<String>,
-    #[serde(default)]
-    seed: u64,
+    maneuver: Option<Spanned<String>>,
+    #[serde(default = "default_seed")]
+    seed: Spanned<u64>,
     #[serde(default = "default_period_us")]
     period_us: Spanned<u64>,
     fault: FaultTable,
@@ -71,6 +71,10 @@ struct CampaignFile {
 
 /// A fault-script `[[fault]]` table as written, each key and value with its span.
 type FaultTable = BTreeMap<Spanned<String>, Spanned<toml::Value>>;
+
+fn default_seed() -> Spanned<u64> {
+    Spanned::new(0..0, 0)
+}
 
 fn default_period_us() -> Spanned<u64> {
     Spanned::new(0..0, 1000)
@@ -633,6 +637,50 @@ pub(super) fn load_campaign(text: &str, file: &str, rig_dbc: &dbc::Dbc) -> Resul
     if period_us == 0 {
         return Err(at(c.period_us.span().start, "period_us must be at least 1"));
     }
+    // The rig's own checks, said here at the campaign's value rather than later at
+    // the embedded files they would name: the plant map's message cycles must be
+    // whole numbers of the period, and the maneuver must exist.
+    if let Err(e) = rt_plant::plant_loop::map::compile(
+        rt_plant::plant_loop::DEFAULT_MAP_TOML,
+        "deploy/rig/plant-map.toml",
+        rig_dbc,
+        Duration::from_micros(period_us),
+    ) {
+        let reason = match e {
+            rt_plant::plant_loop::MapError::Invalid { message, .. } => message,
+            other => other.to_string(),
+        };
+        return Err(at(
+            c.period_us.span().start,
+            &format!("period_us: the rig cannot run at {period_us} us: {reason}"),
+        ));
+    }
+    if let Some(m) = &c.maneuver {
+        let name = m.get_ref();
+        if !std::path::Path::new(name).exists()
+            && rt_plant::maneuver::Maneuver::built_in(name).is_none()
+        {
+            let names: Vec<&str> = rt_plant::maneuver::BUILT_IN
+                .iter()
+                .map(|(n, _)| *n)
+                .collect();
+            return Err(at(
+                m.span().start,
+                &format!(
+                    "maneuver {name:?}: no such file and no built-in maneuver of that name \
+                     (built-ins: {})",
+                    names.join(", ")
+                ),
+            ));
+        }
+    }
+    let seed = *c.seed.get_ref();
+    if i64::try_from(seed).is_err() {
+        return Err(at(
+            c.seed.span().start,
+            &format!("seed must be at most {} (a TOML integer)", i64::MAX),
+        ));
+    }
     let t = &c.thresholds;
     let thresholds = [
         check_threshold(file, text, "max_yaw_rate", &t.max_yaw_rate)?,
@@ -778,7 +826,7 @@ pub(super) fn load_campaign(text: &str, file: &str, rig_dbc: &dbc::Dbc) -> Resul
             default_name: fault_name.clone(),
         },
         extras,
-        seed: c.seed,
+        seed,
     };
 
     // Each axis is limited, and so is their product: every point's script is parsed
@@ -823,8 +871,8 @@ pub(super) fn load_campaign(text: &str, file: &str, rig_dbc: &dbc::Dbc) -> Resul
     }
     Ok(Campaign {
         name: c.name,
-        maneuver: c.maneuver,
-        seed: c.seed,
+        maneuver: c.maneuver.map(Spanned::into_inner),
+        seed,
         period: Duration::from_micros(period_us),
         fault_name,
         action,
@@ -883,6 +931,46 @@ mod tests {
             err,
             format!("c.toml:{line}:1: grid: 11 x 1 x 250006 points in all (limit 1000000)")
         );
+    }
+
+    #[test]
+    fn rig_errors_point_at_the_campaign_value() {
+        // Found by running mutated campaigns through the binary: these were refused
+        // only when the rig was built, naming the embedded plant map, the maneuver
+        // name alone, or the [fault] header.
+        let seed = include_str!("../../../deploy/campaigns/yrs_counter_freeze.toml");
+        let dbc = rt_plant::ecu::wire::rig_dbc();
+        for (from, to, message) in [
+            (
+                "period_us = 1000",
+                "period_us = 20000",
+                "period_us: the rig cannot run at 20000 us: the 10 ms cycle of SAS_Data is not \
+                 a whole number of 20000 us loop periods",
+            ),
+            (
+                "maneuver = \"iso7401_step\"",
+                "maneuver = \"nope\"",
+                "maneuver \"nope\": no such file and no built-in maneuver of that name",
+            ),
+            (
+                "seed = 0",
+                "seed = 18446744073709551615",
+                "seed must be at most 9223372036854775807 (a TOML integer)",
+            ),
+        ] {
+            assert!(seed.contains(from), "{from}");
+            let text = seed.replacen(from, to, 1);
+            let err = load_campaign(&text, "c.toml", &dbc)
+                .err()
+                .expect("refused")
+                .to_string();
+            let line = text.lines().position(|l| l == to).unwrap() + 1;
+            let column = to.find('=').unwrap() + 3;
+            let want = format!("c.toml:{line}:{column}: {message}");
+            assert!(err.starts_with(&want), "{err}\nwanted {want}");
+        }
+        let text = seed.replacen("period_us = 1000", "period_us = 10000", 1);
+        assert!(load_campaign(&text, "c.toml", &dbc).is_ok());
     }
 
     #[test]
