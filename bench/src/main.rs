@@ -42,7 +42,8 @@ enum Command {
     Gateway(gateway_cmd::GatewayArgs),
     /// The default rig in closed loop: plant, VDC and the gateway between B1 and B2.
     Run(run_cmd::RunArgs),
-    /// The paper's fault-injection campaign in virtual time: Tables 1 and 2.
+    /// A fault-injection campaign in virtual time (default: the paper's C1 campaign):
+    /// Tables 1 and 2, loss maps, the faults the vehicle survives.
     Campaign(campaign_cmd::CampaignArgs),
 }
 
