@@ -42,6 +42,9 @@ pub const BUILT_IN: &[(&str, &str)] = &[
     ),
 ];
 
+/// Most integration steps of a maneuver (`duration_s / step_s`): one hour at 1 ms.
+pub const MAX_STEPS: u64 = 3_600_000;
+
 /// A maneuver file, as written.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -273,6 +276,18 @@ impl Maneuver {
             return Err((
                 "step_s",
                 format!("must be at most 0.01 s, got {}", self.step_s),
+            ));
+        }
+        // A run keeps a trace sample per step in memory and sizes it up front.
+        let steps = (self.duration_s / self.step_s).round();
+        // Both are finite and positive (checked above): `steps` is a number or infinite.
+        if steps > MAX_STEPS as f64 {
+            return Err((
+                "duration_s",
+                format!(
+                    "is {steps} steps of {} s; at most {MAX_STEPS} (an hour at 1 ms)",
+                    self.step_s
+                ),
             ));
         }
         if !(self.initial_speed_kmh.is_finite() && self.initial_speed_kmh >= 0.0) {
@@ -682,6 +697,28 @@ amplitude_deg = 100.0
         assert_eq!(m.open_loop_steer(1.0 + 1.0 / 0.7 + 0.5 + 0.01), Some(0.0));
         let (bos, cos) = m.steer_window().unwrap();
         assert!((cos - bos - (1.0 / 0.7 + 0.5)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn runs_too_long_to_keep_in_memory_are_refused() {
+        // Found by rt-plant/tests/fuzz_inputs.rs: `duration_s = 1e308` (or a tiny
+        // step_s) loaded, and a run then sized its trace for usize::MAX steps (an
+        // overflow panic in `steps + 1`, or an allocation failure).
+        let base = "name = \"x\"\nduration_s = 5.0\ninitial_speed_kmh = 80.0\n[steer]\nkind = \"step\"\nstart_s = 1.0\namplitude_deg = 10.0\nramp_s = 0.25\n";
+        for (from, to) in [
+            ("duration_s = 5.0", "duration_s = 1e308"),
+            ("duration_s = 5.0", "duration_s = 3600.001"),
+            ("duration_s = 5.0", "duration_s = 5.0\nstep_s = 5e-324"),
+        ] {
+            let text = base.replacen(from, to, 1);
+            let err = Maneuver::from_toml_str(&text, "long.toml")
+                .unwrap_err()
+                .to_string();
+            assert!(err.starts_with("long.toml:2:14: `duration_s` is "), "{err}");
+            assert!(err.contains("at most 3600000"), "{err}");
+        }
+        let text = base.replacen("duration_s = 5.0", "duration_s = 3600.0", 1);
+        assert!(Maneuver::from_toml_str(&text, "long.toml").is_ok());
     }
 
     #[test]

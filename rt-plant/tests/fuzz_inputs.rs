@@ -154,6 +154,12 @@ fn maneuver_is_valid(m: &Maneuver) -> Result<(), TestCaseError> {
         "{m:?}"
     );
     prop_assert!(m.initial_speed_kmh >= 0.0, "{m:?}");
+    // A run sizes its trace for every step up front.
+    let steps = (m.duration_s / m.step_s).round();
+    prop_assert!(
+        steps <= rt_plant::maneuver::MAX_STEPS as f64,
+        "{steps} steps"
+    );
     let increasing = |t: &[f64]| !t.is_empty() && t.windows(2).all(|w| w[1] > w[0]);
     if let SteerSpec::Points { points } = &m.steer {
         prop_assert!(increasing(&points.iter().map(|p| p[0]).collect::<Vec<_>>()));
