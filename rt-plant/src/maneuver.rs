@@ -45,6 +45,13 @@ pub const BUILT_IN: &[(&str, &str)] = &[
 /// Most integration steps of a maneuver (`duration_s / step_s`): one hour at 1 ms.
 pub const MAX_STEPS: u64 = 3_600_000;
 
+/// Largest path coordinate and circle radius [m] (1000 km).
+const MAX_COORDINATE_M: f64 = 1e6;
+/// Longest preview time of the path-following driver [s].
+const MAX_PREVIEW_S: f64 = 60.0;
+/// Longest shortest-preview distance of the path-following driver [m].
+const MAX_PREVIEW_M: f64 = 10_000.0;
+
 /// A maneuver file, as written.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -255,6 +262,25 @@ impl Maneuver {
                 Err((key, format!("must be finite, got {v}")))
             }
         }
+        // The aim point is `max(preview_min_m, preview_s * speed)` ahead: a preview
+        // that overflows to infinity at driving speeds steers NaN.
+        fn preview(preview_s: f64, preview_min_m: f64) -> Result<(), (&'static str, String)> {
+            positive("steer.preview_s", preview_s)?;
+            positive("steer.preview_min_m", preview_min_m)?;
+            if preview_s > MAX_PREVIEW_S {
+                return Err((
+                    "steer.preview_s",
+                    format!("must be at most {MAX_PREVIEW_S} s, got {preview_s}"),
+                ));
+            }
+            if preview_min_m > MAX_PREVIEW_M {
+                return Err((
+                    "steer.preview_min_m",
+                    format!("must be at most {MAX_PREVIEW_M} m, got {preview_min_m}"),
+                ));
+            }
+            Ok(())
+        }
         fn increasing<const N: usize>(
             key: &'static str,
             pts: &[[f64; N]],
@@ -384,6 +410,13 @@ impl Maneuver {
                 if points.len() < 2 || points.iter().flatten().any(|v| !v.is_finite()) {
                     return Err(("steer.points", "needs at least two finite points".into()));
                 }
+                // Arc lengths and aim points are sums and products of coordinates.
+                if points.iter().flatten().any(|v| v.abs() > MAX_COORDINATE_M) {
+                    return Err((
+                        "steer.points",
+                        format!("coordinates must be within +-{MAX_COORDINATE_M} m"),
+                    ));
+                }
                 if gates
                     .iter()
                     .any(|g| g.iter().any(|v| !v.is_finite()) || g[1] <= g[0] || g[3] < g[2])
@@ -393,22 +426,25 @@ impl Maneuver {
                         "each gate is [x_start, x_end, y_min, y_max] with x_end > x_start, y_max >= y_min".into(),
                     ));
                 }
-                positive("steer.preview_s", *preview_s)?;
-                positive("steer.preview_min_m", *preview_min_m)?;
+                preview(*preview_s, *preview_min_m)?;
             }
             SteerSpec::Circle {
                 radius_m,
                 preview_s,
                 preview_min_m,
             } => {
-                if !(radius_m.is_finite() && radius_m.abs() > 1.0) {
+                if !(radius_m.is_finite()
+                    && radius_m.abs() > 1.0
+                    && radius_m.abs() <= MAX_COORDINATE_M)
+                {
                     return Err((
                         "steer.radius_m",
-                        format!("must be finite with |radius| > 1 m, got {radius_m}"),
+                        format!(
+                            "must be finite with 1 m < |radius| <= {MAX_COORDINATE_M} m, got {radius_m}"
+                        ),
                     ));
                 }
-                positive("steer.preview_s", *preview_s)?;
-                positive("steer.preview_min_m", *preview_min_m)?;
+                preview(*preview_s, *preview_min_m)?;
             }
         }
         if let Some(t) = &self.throttle {
@@ -719,6 +755,73 @@ amplitude_deg = 100.0
         }
         let text = base.replacen("duration_s = 5.0", "duration_s = 3600.0", 1);
         assert!(Maneuver::from_toml_str(&text, "long.toml").is_ok());
+    }
+
+    #[test]
+    fn a_preview_that_overflows_is_refused() {
+        // Found by rt-plant/tests/fuzz_inputs.rs: iso4138_circle with preview_s = 1e308
+        // (iso3888_2_lane_change with a path point at y = 1e308) loaded, and the
+        // driver's first command was a NaN steering angle.
+        let (_, circle) = BUILT_IN
+            .iter()
+            .find(|(n, _)| *n == "iso4138_circle")
+            .unwrap();
+        let line = circle.lines().find(|l| l.starts_with("preview_s")).unwrap();
+        let text = circle.replacen(line, "preview_s = 1e308", 1);
+        let err = Maneuver::from_toml_str(&text, "c.toml")
+            .unwrap_err()
+            .to_string();
+        let at = text.lines().position(|l| l == "preview_s = 1e308").unwrap() + 1;
+        assert!(
+            err.starts_with(&format!(
+                "c.toml:{at}:13: `steer.preview_s` must be at most 60 s"
+            )),
+            "{err}"
+        );
+        let line = circle
+            .lines()
+            .find(|l| l.starts_with("preview_min_m"))
+            .unwrap();
+        let text = circle.replacen(line, "preview_min_m = 1e9", 1);
+        let err = Maneuver::from_toml_str(&text, "c.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("`steer.preview_min_m` must be at most 10000 m"),
+            "{err}"
+        );
+        // The same for a path point at y = 1e308 (the lane change) and a circle radius.
+        let line = circle.lines().find(|l| l.starts_with("radius_m")).unwrap();
+        let text = circle.replacen(line, "radius_m = 1e308", 1);
+        let err = Maneuver::from_toml_str(&text, "c.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("`steer.radius_m` must be finite with 1 m"),
+            "{err}"
+        );
+        let (_, lane) = BUILT_IN
+            .iter()
+            .find(|(n, _)| *n == "iso3888_2_lane_change")
+            .unwrap();
+        let text = lane.replacen("[20.0, 0.0]", "[20.0, 1e308]", 1);
+        assert_ne!(&text, lane);
+        let err = Maneuver::from_toml_str(&text, "l.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("`steer.points` coordinates must be within"),
+            "{err}"
+        );
+        let m = Maneuver::from_toml_str(lane, "l.toml").unwrap();
+        let mut driver = crate::driver::Driver::new(&m, 2.6, 16.0, 0.2);
+        let view = crate::driver::DriverView {
+            x: 0.0,
+            y: 0.0,
+            yaw: 0.0,
+            speed: 22.0,
+        };
+        assert!(driver.command(0.0, &view, 0.001).steer_sw.is_finite());
     }
 
     #[test]

@@ -14,13 +14,14 @@ use std::time::Duration;
 
 use can_port::CanFrame;
 use proptest::prelude::*;
+use rt_plant::driver::{Driver, DriverView};
 use rt_plant::ecu::params::{DEFAULT_ABS_TOML, DEFAULT_VDC_TOML};
 use rt_plant::ecu::sensors::{SensorModel, SensorParams};
 use rt_plant::ecu::{Abs, AbsParams, Vdc, VdcInputs, VdcParams};
 use rt_plant::maneuver::{BUILT_IN, Maneuver, SteerSpec};
 use rt_plant::params::{DEFAULT_VEHICLE_TOML, VehicleParams};
 use rt_plant::plant_loop::{ActuatorValues, DEFAULT_MAP_TOML, map};
-use rt_plant::vehicle::Sensors;
+use rt_plant::vehicle::{Input, Sensors, Vehicle};
 
 use mutate::{location, location_in_text, mutations, no_panic};
 
@@ -144,6 +145,19 @@ fn vehicle_is_physical(p: &VehicleParams) -> Result<(), TestCaseError> {
     ];
     prop_assert!(non_negative.iter().all(|v| *v >= 0.0), "a value < 0: {p:?}");
     prop_assert!(p.tyre.p_ky1 < 0.0, "p_ky1 >= 0: {p:?}");
+    // The model runs on it without panicking (a clamp with NaN bounds, an index, ...);
+    // with extreme values its states may leave the finite numbers, which the
+    // checks, bounding nothing from above, allow.
+    let mut vehicle = Vehicle::new(p.clone(), 25.0);
+    let input = Input {
+        steer_sw: 1.5,
+        throttle: 0.3,
+        brake_pa: [5e5; 4],
+    };
+    for _ in 0..100 {
+        vehicle.step(&input, 0.001);
+    }
+    let _ = vehicle.sensors();
     Ok(())
 }
 
@@ -191,6 +205,23 @@ fn maneuver_is_valid(m: &Maneuver) -> Result<(), TestCaseError> {
     }
     let _ = m.steer_window();
     let _ = m.mirrored();
+    // The driver follows it (open loop, path or circle) with finite commands, from
+    // the start and from off the path.
+    let mut driver = Driver::new(m, 2.579, 16.0, 0.2);
+    for k in 0..40 {
+        let t = f64::from(k) * 0.05;
+        let view = DriverView {
+            x: 20.0 * t - 5.0,
+            y: if k % 3 == 0 { 0.0 } else { 0.4 * t },
+            yaw: 0.05 * t,
+            speed: 22.0,
+        };
+        let input = driver.command(t, &view, 0.05);
+        prop_assert!(
+            input.steer_sw.is_finite() && input.throttle.is_finite(),
+            "at {t}: {input:?} for {m:?}"
+        );
+    }
     Ok(())
 }
 
@@ -300,12 +331,15 @@ proptest! {
     #[test]
     fn mutated_vehicle_files_are_loaded_or_refused_with_a_location(edits in mutations()) {
         let text = mutate::apply(DEFAULT_VEHICLE_TOML, &edits);
-        let result = no_panic(|| VehicleParams::from_toml_str(&text, "car.toml"))
-            .map_err(|p| TestCaseError::fail(format!("panicked: {p}\n--- input ---\n{text}")))?;
+        let result = no_panic(|| {
+            VehicleParams::from_toml_str(&text, "car.toml").map(|p| {
+                let checked = vehicle_is_physical(&p);
+                (p, checked)
+            })
+        })
+        .map_err(|p| TestCaseError::fail(format!("panicked: {p}\n--- input ---\n{text}")))?;
         match result {
-            Ok(p) => {
-                vehicle_is_physical(&p)?;
-            }
+            Ok((_, checked)) => checked?,
             Err(e) => check_error(&text, "car.toml", &e.to_string())?,
         }
     }
