@@ -12,7 +12,9 @@ mod mutate;
 use std::sync::OnceLock;
 use std::time::Duration;
 
-use can_port::CanFrame;
+use std::sync::atomic::AtomicBool;
+
+use can_port::{CanFrame, CanPort, PortCounters, PortError, Received, SendError, VirtualClock};
 use proptest::prelude::*;
 use rt_plant::driver::{Driver, DriverView};
 use rt_plant::ecu::params::{DEFAULT_ABS_TOML, DEFAULT_VDC_TOML};
@@ -20,7 +22,7 @@ use rt_plant::ecu::sensors::{SensorModel, SensorParams};
 use rt_plant::ecu::{Abs, AbsParams, Vdc, VdcInputs, VdcParams};
 use rt_plant::maneuver::{BUILT_IN, Maneuver, SteerSpec};
 use rt_plant::params::{DEFAULT_VEHICLE_TOML, VehicleParams};
-use rt_plant::plant_loop::{ActuatorValues, DEFAULT_MAP_TOML, map};
+use rt_plant::plant_loop::{ActuatorValues, DEFAULT_MAP_TOML, LoopConfig, PlantLoop, map};
 use rt_plant::vehicle::{Input, Sensors, Vehicle};
 
 use mutate::{location, location_in_text, mutations, no_panic};
@@ -35,6 +37,28 @@ fn cases(default: u32) -> u32 {
 fn rig_dbc() -> &'static dbc::Dbc {
     static DBC: OnceLock<dbc::Dbc> = OnceLock::new();
     DBC.get_or_init(rt_plant::ecu::wire::rig_dbc)
+}
+
+/// A port that receives nothing and keeps what is sent.
+#[derive(Default)]
+struct SendLog {
+    sent: Vec<CanFrame>,
+}
+
+impl CanPort for SendLog {
+    fn try_recv(&mut self) -> Result<Option<Received>, PortError> {
+        Ok(None)
+    }
+    fn try_send(&mut self, frame: &CanFrame) -> Result<(), SendError> {
+        self.sent.push(*frame);
+        Ok(())
+    }
+    fn name(&self) -> &str {
+        "log"
+    }
+    fn counters(&self) -> PortCounters {
+        PortCounters::default()
+    }
 }
 
 /// A sensor-model file with every key (none ships: the default is perfect sensors).
@@ -393,6 +417,24 @@ proptest! {
                         .map_err(|p| TestCaseError::fail(format!("receive panicked: {p}\n{text}")))?;
                 }
                 prop_assert!(out.brake_pa.iter().all(|b| b.is_finite()), "{:?}", out.brake_pa);
+                // The plant loop runs on it: every frame it sends is a classic frame of
+                // a mapped message, and no value the loop encodes is refused.
+                let mut plant = PlantLoop::new(
+                    LoopConfig { period, ..LoopConfig::default() },
+                    io,
+                    VehicleParams::default(),
+                    &Maneuver::default_step_steer(),
+                );
+                let mut port = SendLog::default();
+                let ran = no_panic(|| {
+                    plant.run(&mut VirtualClock::new(), &mut port, 40, None, &AtomicBool::new(false))
+                })
+                .map_err(|p| TestCaseError::fail(format!("the loop panicked: {p}\n{text}")))?;
+                prop_assert!(matches!(ran, Ok(40)), "{ran:?}");
+                prop_assert!(port.sent.iter().all(|f| !f.is_fd() && f.len() <= 8));
+                for tx in plant.summary(None).tx {
+                    prop_assert_eq!(tx.stats.encode_errors, 0, "{}", tx.name);
+                }
             }
             Err(e) => check_error(&text, "map.toml", &e.to_string())?,
         }
