@@ -271,6 +271,10 @@ pub(crate) enum RxTarget {
     Actuator {
         quantity: ActuatorQuantity,
         to_si: f64,
+        /// The DBC's physical range of the signal, in SI (min, max): a request beyond
+        /// it is taken as its limit, as a hydraulic unit delivers no more than it can.
+        /// Unbounded when the DBC gives none (`[0|0]`).
+        range_si: (f64, f64),
     },
     Record(usize),
 }
@@ -393,7 +397,14 @@ impl RxMessage {
                 Some(RxTarget::Actuator {
                     quantity: ActuatorQuantity::BrakePressure(w),
                     to_si,
-                }) => out.brake_pa[w & 3] = physical * to_si,
+                    range_si: (min, max),
+                }) => {
+                    let pa = physical * to_si;
+                    // A NaN (a float signal) leaves the last request standing.
+                    if !pa.is_nan() {
+                        out.brake_pa[w & 3] = pa.clamp(min, max);
+                    }
+                }
                 Some(RxTarget::Record(slot)) => out.recorded[slot] = physical,
                 None => {}
             }

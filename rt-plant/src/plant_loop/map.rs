@@ -522,9 +522,16 @@ pub fn compile(text: &str, file: &str, dbc: &Dbc, period: Duration) -> Result<Pl
                         ));
                     };
                     let scale = unit_scale(&cx, signal, s, dim)?;
+                    let to_si = 1.0 / scale;
+                    let range_si = if signal.max > signal.min {
+                        (signal.min * to_si, signal.max * to_si)
+                    } else {
+                        (f64::NEG_INFINITY, f64::INFINITY)
+                    };
                     RxTarget::Actuator {
                         quantity,
-                        to_si: 1.0 / scale,
+                        to_si,
+                        range_si,
                     }
                 }
                 (None, true) => {

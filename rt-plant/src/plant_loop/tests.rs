@@ -140,6 +140,20 @@ fn brake_request(bar: [f64; 4], counter: u8) -> CanFrame {
 }
 
 #[test]
+fn brake_requests_beyond_the_dbc_range_are_taken_at_its_limit() {
+    // The 12-bit signal carries up to 409.5 bar; the DBC's range is [0|250].
+    let mut io = default_io();
+    let mut act = ActuatorValues::default();
+    assert_eq!(
+        io.receive(&brake_request([409.5, 250.0, 300.0, 0.0], 1), &mut act),
+        Some(true)
+    );
+    for (got, want) in act.brake_pa.iter().zip([250.0e5, 250.0e5, 250.0e5, 0.0]) {
+        assert!((got - want).abs() < 1e-3, "{:?}", act.brake_pa);
+    }
+}
+
+#[test]
 fn brake_requests_are_checked_and_the_last_good_value_kept() {
     let mut io = default_io();
     let mut act = ActuatorValues::default();
