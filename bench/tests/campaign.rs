@@ -27,6 +27,15 @@
 //!   template or swept by the grid) fail with file:line:col.
 //! - The progress line shows only when asked for (stderr is not a terminal here).
 //! - A closed stdout (EPIPE) loses the printed tables, not the files, and exits 0.
+//!
+//! Shards (`--shard K/N`, `--merge DIR...`):
+//! - Shards 0/2 and 1/2 (and 0..2/3, given in any order) merge into the same bytes as
+//!   one run in every file (summary.json but for its timing); each shard holds only
+//!   its faults, in fault order, and its summary names the shard, hash and fault count.
+//! - A missing shard is an error naming the missing faults; a shard given twice names
+//!   the faults present twice; nothing is written then.
+//! - Shards of two campaign files refuse to merge, and so does an edited row.
+//! - Bad `--shard` specs and conflicting options are refused by the argument parser.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -941,5 +950,260 @@ fn a_closed_stdout_loses_the_tables_not_the_files() {
     assert!(out.status.success(), "{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
     assert_eq!(output_files(&normal), output_files(&closed));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Runs `bench campaign FILE --shard K/N --out DIR` for each spec; returns the dirs.
+fn run_shards(campaign: &str, root: &Path, tag: &str, specs: &[&str]) -> Vec<String> {
+    specs
+        .iter()
+        .map(|spec| {
+            let dir = root.join(format!("{tag}_{}", spec.replace('/', "of")));
+            let dir = dir.display().to_string();
+            ok(&[
+                "campaign",
+                campaign,
+                "--shard",
+                spec,
+                "--out",
+                &dir,
+                "--threads",
+                "2",
+            ]);
+            dir
+        })
+        .collect()
+}
+
+fn merge(dirs: &[String], out: &Path) -> Output {
+    let mut args = vec!["campaign", "--merge"];
+    args.extend(dirs.iter().map(String::as_str));
+    let out = out.display().to_string();
+    args.extend(["--out", &out]);
+    bench(&args)
+}
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn shards_merge_into_the_bytes_of_one_run() {
+    let dir = temp_dir("shards_merge");
+    let campaign = write_campaign(&dir, SMALL);
+    let single = dir.join("single");
+    ok(&[
+        "campaign",
+        &campaign,
+        "--out",
+        &single.display().to_string(),
+        "--threads",
+        "1",
+    ]);
+    let (single_csv, single_rows) = read_rows(&single);
+    assert_eq!(single_rows.len(), 13, "12 faults and the fault-free run");
+
+    let halves = run_shards(&campaign, &dir, "half", &["0/2", "1/2"]);
+    for (k, shard) in halves.iter().enumerate() {
+        let shard = Path::new(shard);
+        let (_, rows) = read_rows(shard);
+        assert_eq!(cell(&rows[0], "fault"), "none", "the fault-free run first");
+        let faults: Vec<usize> = rows[1..]
+            .iter()
+            .map(|r| cell(r, "fault").parse().expect("fault index"))
+            .collect();
+        let expected: Vec<usize> = (0..12).filter(|i| i % 2 == k).collect();
+        assert_eq!(
+            faults, expected,
+            "shard {k}/2 holds its faults in fault order"
+        );
+        // Each of its rows is the single run's row of that fault.
+        for line in std::fs::read_to_string(shard.join("results.csv"))
+            .unwrap()
+            .lines()
+        {
+            assert!(
+                single_csv.lines().any(|l| l == line),
+                "shard row not in the single run: {line}"
+            );
+        }
+        let summary = summary_without_timing(shard);
+        assert_eq!(summary["shard"]["index"], k);
+        assert_eq!(summary["shard"]["count"], 2);
+        assert_eq!(summary["shard"]["faults_total"], 12);
+        assert_eq!(summary["faults_run"], 6);
+        let hash = summary["campaign_hash"].as_str().expect("campaign_hash");
+        assert!(
+            hash.starts_with("fnv1a64:") && hash.len() == 8 + 16,
+            "hash {hash}"
+        );
+        assert_eq!(
+            std::fs::read_to_string(shard.join("campaign.toml")).unwrap(),
+            SMALL,
+            "the shard carries its campaign"
+        );
+    }
+
+    let merged = dir.join("merged");
+    let out = merge(&halves, &merged);
+    assert!(out.status.success(), "merge failed: {}", stderr(&out));
+    let single_files = output_files(&single);
+    assert_eq!(single_files.len(), 10, "results, tables and 8 map files");
+    let merged_files = output_files(&merged);
+    let names = |f: &[(String, Vec<u8>)]| f.iter().map(|(n, _)| n.clone()).collect::<Vec<_>>();
+    assert_eq!(names(&merged_files), names(&single_files));
+    for ((name, a), (_, b)) in single_files.iter().zip(&merged_files) {
+        assert!(
+            a == b,
+            "{name} differs between the single run and the merge"
+        );
+    }
+    assert_eq!(
+        summary_without_timing(&merged),
+        summary_without_timing(&single)
+    );
+    // The terminal shows what tables.txt holds.
+    let tables = std::fs::read_to_string(merged.join("tables.txt")).unwrap();
+    assert!(String::from_utf8_lossy(&out.stdout).starts_with(&tables));
+
+    // Three shards, named in another order, merge into the same bytes too.
+    let mut thirds = run_shards(&campaign, &dir, "third", &["0/3", "1/3", "2/3"]);
+    thirds.reverse();
+    let merged3 = dir.join("merged3");
+    let out = merge(&thirds, &merged3);
+    assert!(out.status.success(), "merge failed: {}", stderr(&out));
+    assert!(
+        output_files(&merged3) == single_files,
+        "3-shard merge differs"
+    );
+    assert_eq!(
+        summary_without_timing(&merged3),
+        summary_without_timing(&single)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_missing_or_repeated_shard_names_the_faults() {
+    let dir = temp_dir("shards_missing");
+    let campaign = write_campaign(&dir, SMALL);
+    let shards = run_shards(&campaign, &dir, "s", &["0/2", "1/2"]);
+    let merged = dir.join("merged");
+
+    let out = merge(&shards[..1], &merged);
+    assert!(!out.status.success(), "a missing shard must fail");
+    let err = stderr(&out);
+    assert!(
+        err.contains("6 of the 12 faults are in no shard: 1, 3, 5, 7, 9, 11"),
+        "the missing faults are named: {err}"
+    );
+    assert!(
+        err.contains("no shard 1/2"),
+        "the missing shard is named: {err}"
+    );
+    assert!(!merged.exists(), "nothing is written");
+
+    let out = merge(
+        &[shards[0].clone(), shards[1].clone(), shards[1].clone()],
+        &merged,
+    );
+    assert!(!out.status.success(), "a repeated shard must fail");
+    let err = stderr(&out);
+    assert!(
+        err.contains("6 faults are in more than one shard: 1, 3, 5, 7, 9, 11"),
+        "the repeated faults are named: {err}"
+    );
+    assert!(!merged.exists(), "nothing is written");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn shards_of_different_campaigns_or_edited_rows_refuse_to_merge() {
+    let dir = temp_dir("shards_different");
+    let campaign = write_campaign(&dir, SMALL);
+    let a = run_shards(&campaign, &dir, "a", &["0/2"]);
+    // The same grid with another threshold: same faults, another campaign.
+    let other_text = SMALL.replace("error_pct = 20.0", "error_pct = 30.0");
+    assert_ne!(other_text, SMALL);
+    let other = dir.join("other.toml");
+    std::fs::write(&other, &other_text).unwrap();
+    let b = run_shards(&other.display().to_string(), &dir, "b", &["1/2"]);
+    let merged = dir.join("merged");
+    let out = merge(&[a[0].clone(), b[0].clone()], &merged);
+    assert!(!out.status.success(), "different campaigns must not merge");
+    let err = stderr(&out);
+    assert!(
+        err.contains("different campaign files") && err.contains(&a[0]) && err.contains(&b[0]),
+        "the error names both shards: {err}"
+    );
+    assert!(!merged.exists(), "nothing is written");
+
+    // A shard whose results.csv was edited (one indicator value) is refused at its line.
+    let good = run_shards(&campaign, &dir, "a", &["1/2"]);
+    let csv_path = Path::new(&good[0]).join("results.csv");
+    let text = std::fs::read_to_string(&csv_path).unwrap();
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    let mut cells: Vec<String> = lines[2].split(',').map(str::to_string).collect();
+    let value: f64 = cells[3].parse().expect("max yaw rate");
+    cells[3] = (value * 1.5).to_string();
+    lines[2] = cells.join(",");
+    std::fs::write(&csv_path, lines.join("\n") + "\n").unwrap();
+    let out = merge(&[a[0].clone(), good[0].clone()], &merged);
+    assert!(!out.status.success(), "an edited row must not merge");
+    let err = stderr(&out);
+    assert!(
+        err.contains("results.csv:3:") && err.contains("is not what this campaign reports"),
+        "the edited line is named: {err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_shard_specs_and_conflicting_options_are_refused() {
+    let dir = temp_dir("shards_bad_spec");
+    let campaign = write_campaign(&dir, SMALL);
+    let out_dir = dir.join("out").display().to_string();
+    for (spec, expected) in [
+        ("2/2", "K must be below N"),
+        ("5/3", "K must be below N"),
+        ("0/0", "N must be at least 1"),
+        ("1", "expected K/N"),
+        ("a/2", "not a whole number"),
+        ("1/-2", "not a whole number"),
+        ("", "expected K/N"),
+    ] {
+        let out = bench(&["campaign", &campaign, "--shard", spec, "--out", &out_dir]);
+        assert_eq!(
+            out.status.code(),
+            Some(2),
+            "--shard {spec:?} is a usage error"
+        );
+        let err = stderr(&out);
+        assert!(
+            err.contains(&format!("invalid value '{spec}' for '--shard <K/N>'"))
+                && err.contains(expected),
+            "--shard {spec:?}: {err}"
+        );
+    }
+    let out = bench(&["campaign", &campaign, "--shard", "0/2"]);
+    assert_eq!(out.status.code(), Some(2), "a shard needs --out");
+    assert!(stderr(&out).contains("--out <DIR>"), "{}", stderr(&out));
+    let out = bench(&["campaign", &campaign, "--merge", &out_dir]);
+    assert_eq!(out.status.code(), Some(2), "--merge takes no campaign file");
+    assert!(
+        stderr(&out).contains("cannot be used with"),
+        "{}",
+        stderr(&out)
+    );
+    // An unsharded run's directory is not a shard.
+    ok(&["campaign", &campaign, "--out", &out_dir, "--limit", "1"]);
+    let out = merge(std::slice::from_ref(&out_dir), &dir.join("merged"));
+    assert!(!out.status.success());
+    assert!(
+        stderr(&out).contains("not the output of `bench campaign --shard K/N`"),
+        "{}",
+        stderr(&out)
+    );
+    assert!(!Path::new(&out_dir).join("campaign.toml").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }

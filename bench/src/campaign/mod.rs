@@ -34,11 +34,16 @@
 //! coloured by class, the loss in each cell's tooltip). The map's axes are the first
 //! two swept axes in the order start, duration, parameter; a third swept axis is
 //! folded into each cell by taking its largest loss.
+//!
+//! Sharding ([`shard`]): `--shard K/N` runs only the faults whose index i has
+//! i % N == K (and the fault-free run), so N machines can share a campaign; `--merge
+//! DIR...` reads their outputs back and writes the same bytes as one unsharded run.
 
 mod file;
 #[cfg(test)]
 mod fuzz_tests;
 mod report;
+mod shard;
 
 use std::fs;
 use std::io::{IsTerminal as _, Write as _};
@@ -54,9 +59,10 @@ use fault_scripts::Script;
 use serde_json::json;
 
 use crate::output::{self, out, outln};
-use crate::run_cmd::{SimRig, SimRunResult};
+use crate::run_cmd::SimRig;
 use file::Campaign;
-use report::{INDICATORS, Row};
+use report::{INDICATORS, Row, RunValues};
+use shard::ShardSpec;
 
 /// The default campaign, embedded.
 const DEFAULT_CAMPAIGN: &str = include_str!("../../../deploy/campaigns/c1_paper.toml");
@@ -92,6 +98,19 @@ pub struct CampaignArgs {
     /// Progress on stderr (runs done, runs/s, ETA).
     #[arg(long, value_enum, default_value_t = ProgressMode::Auto)]
     progress: ProgressMode,
+    /// Run only shard K of N: the faults whose index i has i % N == K (and the
+    /// fault-free run); merge the shards' --out directories with --merge.
+    #[arg(long, value_name = "K/N", value_parser = shard::parse_spec, requires = "out")]
+    shard: Option<ShardSpec>,
+    /// Merge the --out directories of `--shard K/N` runs of one campaign into the
+    /// files of one unsharded run (nothing is re-run).
+    #[arg(
+        long,
+        value_name = "SHARD_DIR",
+        num_args = 1..,
+        conflicts_with_all = ["file", "shard", "limit", "threads"]
+    )]
+    merge: Vec<PathBuf>,
 }
 
 /// The progress line on stderr: runs done of total, runs/s, time left.
@@ -161,6 +180,9 @@ pub fn run(args: CampaignArgs) -> Result<ExitCode> {
 }
 
 fn run_campaign(args: CampaignArgs) -> Result<ExitCode> {
+    if !args.merge.is_empty() {
+        return shard::merge(&args.merge, args.out.as_deref());
+    }
     let (text, file) = match &args.file {
         Some(path) => (
             fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?,
@@ -185,7 +207,11 @@ fn run_campaign(args: CampaignArgs) -> Result<ExitCode> {
     if let Some(limit) = args.limit {
         campaign.faults.truncate(limit);
     }
-    let planned = campaign.faults.len();
+    let total = campaign.faults.len();
+    let selected: Vec<usize> = (0..total)
+        .filter(|&i| args.shard.is_none_or(|s| s.owns(i)))
+        .collect();
+    let planned = selected.len();
 
     let stop = Arc::new(AtomicBool::new(false));
     {
@@ -204,46 +230,107 @@ fn run_campaign(args: CampaignArgs) -> Result<ExitCode> {
         eprintln!("stopped by Ctrl-C before the fault-free run finished; nothing written");
         return Ok(ExitCode::from(130));
     };
+    let reference = RunValues::of(&reference);
 
     let mut progress = Progress::new(args.progress, planned);
-    let results = run_faults(&rig, &campaign, &reference, threads, &stop, &mut progress)?;
-    let elapsed = started.elapsed();
+    let results = run_faults(
+        &rig,
+        &campaign,
+        &selected,
+        &reference,
+        threads,
+        &stop,
+        &mut progress,
+    )?;
+    let elapsed = started.elapsed().as_secs_f64();
     let done: Vec<&Row> = results.iter().flatten().collect();
     let partial = done.len() < planned;
+    let outcome = Outcome {
+        campaign: &campaign,
+        file: &file,
+        hash: shard::campaign_hash(text.as_bytes()),
+        maneuver: rig.maneuver_name(),
+        reference,
+        done,
+        planned,
+        shard: args.shard.map(|spec| (spec, total)),
+        partial,
+        threads,
+        wall_time_s: elapsed,
+    };
+    if let (Some(dir), Some(_)) = (&args.out, args.shard) {
+        // A shard carries its campaign, so the merge needs nothing but the shards.
+        fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        write_file(&dir.join(shard::CAMPAIGN_COPY), &text)?;
+    }
+    report_outcome(&outcome, args.out.as_deref())?;
+    if partial {
+        eprintln!("stopped by Ctrl-C: results are partial");
+        return Ok(ExitCode::from(130));
+    }
+    Ok(ExitCode::SUCCESS)
+}
 
+/// What every output is made of: one campaign's runs, from this process or read back
+/// from shards.
+struct Outcome<'a> {
+    campaign: &'a Campaign,
+    /// The campaign file as the outputs name it.
+    file: &'a str,
+    /// [`shard::campaign_hash`] of the campaign file's bytes.
+    hash: String,
+    maneuver: &'a str,
+    reference: RunValues,
+    /// Finished faults in fault order.
+    done: Vec<&'a Row>,
+    /// Faults this process was to report (a shard's share, or all).
+    planned: usize,
+    /// A shard's spec and the campaign's fault count.
+    shard: Option<(ShardSpec, usize)>,
+    partial: bool,
+    threads: usize,
+    wall_time_s: f64,
+}
+
+/// Writes the files (with `out`) and prints the tables.
+fn report_outcome(o: &Outcome, out: Option<&Path>) -> Result<()> {
+    let campaign = o.campaign;
     let mut csv = report::csv_header(&campaign.axes);
-    report::csv_line(&mut csv, &campaign.axes, &reference, None);
-    for row in &done {
+    report::csv_line(&mut csv, &campaign.axes, &o.reference, None);
+    for row in &o.done {
         report::csv_line(&mut csv, &campaign.axes, &row.run, Some(row));
     }
-    let t = report::tables(done.iter().copied());
-    let runs = done.len() as f64 + 1.0;
-    let runs_per_s = runs / elapsed.as_secs_f64().max(1e-9);
+    let t = report::tables(o.done.iter().copied());
+    let runs = o.done.len() as f64 + 1.0;
+    let runs_per_s = runs / o.wall_time_s.max(1e-9);
 
+    let shard_text = o.shard.map_or(String::new(), |(s, total)| {
+        format!(", shard {s} of {total} faults")
+    });
     let header = format!(
-        "bench campaign {} ({}): {} of {} faults{}, {} fault, maneuver {}\n",
+        "bench campaign {} ({}){shard_text}: {} of {} faults{}, {} fault, maneuver {}\n",
         campaign.name,
-        file,
-        done.len(),
-        planned,
-        if partial { " (partial: stopped)" } else { "" },
+        o.file,
+        o.done.len(),
+        o.planned,
+        if o.partial { " (partial: stopped)" } else { "" },
         campaign.action,
-        rig.maneuver_name()
+        o.maneuver
     );
     let tables_text = report::tables_text(&t);
-    let verdict = report::verdict_text(&campaign, &done);
+    let verdict = report::verdict_text(campaign, &o.done);
 
     let mut map_files = Vec::new();
-    if let Some(dir) = &args.out {
+    if let Some(dir) = out {
         fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
         for (k, (key, _, _)) in INDICATORS.iter().enumerate() {
-            let map = report::loss_map(&campaign.axes, &done, k);
+            let map = report::loss_map(&campaign.axes, &o.done, k);
             let csv_name = format!("loss_map_{key}.csv");
             let svg_name = format!("loss_map_{key}.svg");
             write_file(&dir.join(&csv_name), &report::map_csv(&map, &campaign.axes))?;
             write_file(
                 &dir.join(&svg_name),
-                &report::map_svg(&campaign, &map, k, &campaign.thresholds[k]),
+                &report::map_svg(campaign, &map, k, &campaign.thresholds[k]),
             )?;
             map_files.push(csv_name);
             map_files.push(svg_name);
@@ -253,12 +340,7 @@ fn run_campaign(args: CampaignArgs) -> Result<ExitCode> {
             &dir.join("tables.txt"),
             &format!("{header}{tables_text}{verdict}"),
         )?;
-    }
-    let summary = summary_json(
-        &campaign, &file, &rig, &reference, &done, &t, partial, threads, elapsed, runs_per_s,
-        &map_files,
-    );
-    if let Some(dir) = &args.out {
+        let summary = summary_json(o, &t, runs_per_s, &map_files);
         write_file(
             &dir.join("summary.json"),
             &(serde_json::to_string_pretty(&summary)? + "\n"),
@@ -268,35 +350,25 @@ fn run_campaign(args: CampaignArgs) -> Result<ExitCode> {
     out!("{header}{tables_text}{verdict}");
     outln!(
         "wall time {:.2} s, {} runs (with the fault-free one), {:.1} runs/s on {} threads",
-        elapsed.as_secs_f64(),
-        done.len() + 1,
+        o.wall_time_s,
+        o.done.len() + 1,
         runs_per_s,
-        threads
+        o.threads
     );
-    if let Some(dir) = &args.out {
+    if let Some(dir) = out {
         outln!("files in {}", dir.display());
     }
-    if partial {
-        eprintln!("stopped by Ctrl-C: results are partial");
-        return Ok(ExitCode::from(130));
-    }
-    Ok(ExitCode::SUCCESS)
+    Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
 fn summary_json(
-    campaign: &Campaign,
-    file: &str,
-    rig: &SimRig,
-    reference: &SimRunResult,
-    done: &[&Row],
+    o: &Outcome,
     t: &report::Tables,
-    partial: bool,
-    threads: usize,
-    elapsed: Duration,
     runs_per_s: f64,
     map_files: &[String],
 ) -> serde_json::Value {
+    let campaign = o.campaign;
+    let done = &o.done;
     let threshold_json: serde_json::Map<String, serde_json::Value> = INDICATORS
         .iter()
         .zip(&campaign.thresholds)
@@ -340,20 +412,21 @@ fn summary_json(
             serde_json::Value::Object(point)
         })
         .collect();
-    let ref_values = report::edge_values(&reference.indicators);
-    json!({
+    let ref_values = o.reference.edge;
+    let mut summary = json!({
         "campaign": campaign.name,
-        "file": file,
-        "maneuver": rig.maneuver_name(),
+        "file": o.file,
+        "campaign_hash": o.hash,
+        "maneuver": o.maneuver,
         "fault": campaign.fault_name,
         "action": campaign.action,
         "parameter": campaign.parameter().map(|a| a.column.clone()),
         "grid": grid,
         "seed": campaign.seed,
         "period_us": u64::try_from(campaign.period.as_micros()).unwrap_or(u64::MAX),
-        "faults_planned": campaign.faults.len(),
+        "faults_planned": o.planned,
         "faults_run": done.len(),
-        "partial": partial,
+        "partial": o.partial,
         "error_threshold_policy": "run to the end, flagged",
         "reference": {
             "max_yaw_rate_deg_s": ref_values[0],
@@ -374,22 +447,31 @@ fn summary_json(
         "survived": done.iter().filter(|r| !r.has_error()).count(),
         "worst_faults": worst,
         "maps": map_files,
-        "threads": threads,
-        "wall_time_s": elapsed.as_secs_f64(),
+        "threads": o.threads,
+        "wall_time_s": o.wall_time_s,
         "runs_per_s": runs_per_s,
-    })
+    });
+    if let Some((spec, total)) = o.shard {
+        summary["shard"] = json!({
+            "index": spec.index,
+            "count": spec.count,
+            "faults_total": total,
+        });
+    }
+    summary
 }
 
 fn write_file(path: &Path, text: &str) -> Result<()> {
     fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
 }
 
-/// Every fault on `threads` workers; slot `i` holds fault `i`'s row (`None`: not run,
-/// the campaign was stopped).
+/// The `selected` faults on `threads` workers; slot `j` holds fault `selected[j]`'s
+/// row (`None`: not run, the campaign was stopped).
 fn run_faults(
     rig: &SimRig,
     campaign: &Campaign,
-    reference: &SimRunResult,
+    selected: &[usize],
+    reference: &RunValues,
     threads: usize,
     stop: &AtomicBool,
     progress: &mut Progress,
@@ -397,10 +479,10 @@ fn run_faults(
     let faults = &campaign.faults;
     let next = AtomicUsize::new(0);
     let (tx, rx) = crossbeam_channel::unbounded::<(usize, Result<Option<Row>>)>();
-    let mut results: Vec<Option<Row>> = vec![None; faults.len()];
+    let mut results: Vec<Option<Row>> = vec![None; selected.len()];
     let mut first_error = None;
     std::thread::scope(|scope| {
-        for _ in 0..threads.min(faults.len().max(1)) {
+        for _ in 0..threads.min(selected.len().max(1)) {
             let tx = tx.clone();
             let next = &next;
             scope.spawn(move || {
@@ -408,17 +490,19 @@ fn run_faults(
                     if stop.load(Ordering::Relaxed) {
                         break;
                     }
-                    let i = next.fetch_add(1, Ordering::Relaxed);
-                    let Some((point, script)) = faults.get(i) else {
+                    let j = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(&i) = selected.get(j) else {
                         break;
                     };
+                    let (point, script) = &faults[i];
                     let outcome = rig.run(script, campaign.seed, stop).map(|run| {
                         run.map(|run| {
-                            Row::new(i, *point, run, &reference.indicators, &campaign.thresholds)
+                            let run = RunValues::of(&run);
+                            Row::new(i, *point, run, reference, &campaign.thresholds)
                         })
                     });
                     let failed = outcome.is_err();
-                    if tx.send((i, outcome)).is_err() || failed {
+                    if tx.send((j, outcome)).is_err() || failed {
                         break;
                     }
                 }
@@ -427,17 +511,17 @@ fn run_faults(
         drop(tx);
         let mut finished = 0usize;
         progress.update(0);
-        for (i, outcome) in rx.iter() {
+        for (j, outcome) in rx.iter() {
             match outcome {
                 Ok(row) => {
                     if row.is_some() {
                         finished += 1;
                     }
-                    results[i] = row;
+                    results[j] = row;
                 }
                 Err(e) => {
                     stop.store(true, Ordering::Relaxed);
-                    first_error.get_or_insert(e.context(format!("fault {i}")));
+                    first_error.get_or_insert(e.context(format!("fault {}", selected[j])));
                 }
             }
             progress.update(finished);

@@ -31,11 +31,31 @@ pub(super) fn edge_values(i: &PaperIndicators) -> [f64; 4] {
     ]
 }
 
+/// What a campaign keeps of one run: the indicators at the edge and two counters.
+/// Everything reported is computed from these, and results.csv writes them exactly
+/// (shortest round-trip decimals), so a row read back from a shard's results.csv
+/// reports the same bytes as the run itself.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct RunValues {
+    /// [`edge_values`] of the run's indicators.
+    pub(super) edge: [f64; 4],
+    pub(super) dropped_b2_to_b1: u64,
+    pub(super) vdc_degraded_steps: u64,
+}
+
+impl RunValues {
+    pub(super) fn of(run: &SimRunResult) -> RunValues {
+        RunValues {
+            edge: edge_values(&run.indicators),
+            dropped_b2_to_b1: run.dropped_b2_to_b1,
+            vdc_degraded_steps: run.vdc_degraded_steps,
+        }
+    }
+}
+
 /// Performance loss [%] of each indicator against the reference; positive is less
 /// stable (the minimum sideslip counts downwards).
-fn losses_pct(x: &PaperIndicators, reference: &PaperIndicators) -> [f64; 4] {
-    let x = edge_values(x);
-    let r = edge_values(reference);
+fn losses_pct(x: &[f64; 4], r: &[f64; 4]) -> [f64; 4] {
     let mut out = [0.0; 4];
     for k in 0..4 {
         let sign = if k == 2 { -1.0 } else { 1.0 };
@@ -90,7 +110,7 @@ const NOT_RUN_COLOUR: &str = "#bdbdbd";
 pub(super) struct Row {
     pub(super) index: usize,
     pub(super) point: FaultPoint,
-    pub(super) run: SimRunResult,
+    pub(super) run: RunValues,
     pub(super) loss_pct: [f64; 4],
     pub(super) warning: [bool; 4],
     pub(super) error: [bool; 4],
@@ -100,11 +120,11 @@ impl Row {
     pub(super) fn new(
         index: usize,
         point: FaultPoint,
-        run: SimRunResult,
-        reference: &PaperIndicators,
+        run: RunValues,
+        reference: &RunValues,
         th: &[Threshold; 4],
     ) -> Row {
-        let loss_pct = losses_pct(&run.indicators, reference);
+        let loss_pct = losses_pct(&run.edge, &reference.edge);
         let mut warning = [false; 4];
         let mut error = [false; 4];
         for k in 0..4 {
@@ -164,7 +184,7 @@ pub(super) fn csv_header(axes: &[Axis]) -> String {
 }
 
 /// One results.csv line: the fault-free run (`row` None) or a fault's.
-pub(super) fn csv_line(out: &mut String, axes: &[Axis], run: &SimRunResult, row: Option<&Row>) {
+pub(super) fn csv_line(out: &mut String, axes: &[Axis], run: &RunValues, row: Option<&Row>) {
     match row {
         Some(r) => {
             let _ = write!(out, "{}", r.index);
@@ -179,7 +199,7 @@ pub(super) fn csv_line(out: &mut String, axes: &[Axis], run: &SimRunResult, row:
             }
         }
     }
-    for v in edge_values(&run.indicators) {
+    for v in run.edge {
         let _ = write!(out, ",{v}");
     }
     let loss = row.map_or([0.0; 4], |r| r.loss_pct);
