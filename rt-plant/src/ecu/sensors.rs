@@ -233,6 +233,20 @@ mod tests {
     }
 
     #[test]
+    fn the_shipped_example_file_loads_with_its_values() {
+        let p = SensorParams::from_toml_str(
+            include_str!("../../data/ecu/sensors_example.toml"),
+            "sensors_example.toml",
+        )
+        .expect("the example loads");
+        assert_eq!(p.seed, 1);
+        assert_eq!(p.yaw_rate.offset, 0.0009);
+        assert_eq!(p.yaw_rate.delay_s, 0.005);
+        assert_eq!(p.wheel_speed.noise_std, 0.05);
+        assert_eq!(p.longitudinal_acceleration, ChannelParams::default());
+    }
+
+    #[test]
     fn file_errors_are_located() {
         let p = SensorParams::from_toml_str("seed = 3\n[yaw_rate]\nnoise_std = 0.01\n", "s.toml")
             .unwrap();
