@@ -21,14 +21,12 @@ use rt_plant::ecu::fmvss;
 use rt_plant::ecu::sensors::SensorParams;
 use rt_plant::ecu::vdc::VdcOutput;
 use rt_plant::ecu::{AbsParams, VdcNode, VdcParams};
-use rt_plant::maneuver::{BUILT_IN, SteerSpec};
+use rt_plant::maneuver::SteerSpec;
 use rt_plant::metrics;
 use rt_plant::params::VehicleParams;
 
+use crate::inputs::{load_dbc, load_maneuver, load_vehicle};
 use crate::output::{self, outln};
-
-/// The default rig network, embedded.
-const DEFAULT_DBC: &str = include_str!("../../deploy/rig/bench.dbc");
 
 /// ECU commands.
 #[derive(Subcommand)]
@@ -124,46 +122,11 @@ pub fn run(cmd: EcuCommand) -> Result<ExitCode> {
     })
 }
 
-fn load_dbc(path: Option<&Path>) -> Result<(dbc::Dbc, String)> {
-    Ok(match path {
-        Some(p) => (dbc::load(p)?.dbc, p.display().to_string()),
-        None => (
-            dbc::parse(DEFAULT_DBC, "<embedded deploy/rig/bench.dbc>")?.dbc,
-            "<embedded deploy/rig/bench.dbc>".to_string(),
-        ),
-    })
-}
-
 fn load_vdc(path: Option<&Path>) -> Result<VdcParams> {
     Ok(match path {
         Some(p) => VdcParams::from_file(p)?,
         None => VdcParams::default(),
     })
-}
-
-fn load_vehicle(path: Option<&Path>) -> Result<VehicleParams> {
-    Ok(match path {
-        Some(p) => VehicleParams::from_file(p)?,
-        None => VehicleParams::default(),
-    })
-}
-
-fn load_maneuver(arg: Option<&str>) -> Result<Maneuver> {
-    let Some(arg) = arg else {
-        return Ok(Maneuver::default_step_steer());
-    };
-    let path = Path::new(arg);
-    if !path.exists() {
-        if let Some(m) = Maneuver::built_in(arg) {
-            return Ok(m);
-        }
-        let names: Vec<&str> = BUILT_IN.iter().map(|(n, _)| *n).collect();
-        bail!(
-            "{arg}: no such file and no built-in maneuver of that name (built-ins: {})",
-            names.join(", ")
-        );
-    }
-    Ok(Maneuver::from_file(path)?)
 }
 
 const STEP_CSV_HEADER: &str = "t_s,mode,active,intervention,degraded,missing_bits,held_bits,\

@@ -51,9 +51,6 @@ use fault_scripts::{
 use crate::output::{self, out};
 use crate::rt;
 
-/// The default rig network, embedded.
-const DEFAULT_DBC: &str = include_str!("../../deploy/rig/bench.dbc");
-
 /// Fault records the channel to the log writer holds; beyond it records are dropped
 /// (and counted) rather than blocking the frame path.
 const LOG_CHANNEL_CAPACITY: usize = 1 << 16;
@@ -118,10 +115,7 @@ pub fn run(args: GatewayArgs) -> Result<ExitCode> {
 }
 
 fn run_gateway(args: GatewayArgs) -> Result<ExitCode> {
-    let dbc = match &args.dbc {
-        Some(path) => dbc::load(path)?.dbc,
-        None => dbc::parse(DEFAULT_DBC, "<embedded deploy/rig/bench.dbc>")?.dbc,
-    };
+    let (dbc, _) = crate::inputs::load_dbc(args.dbc.as_deref())?;
     let script_text = std::fs::read_to_string(&args.script)
         .with_context(|| format!("cannot read {}", args.script.display()))?;
     let script = fault_scripts::parse(&script_text, Some(&dbc))
@@ -1256,7 +1250,7 @@ mod tests {
     }
 
     fn bench_dbc() -> dbc::Dbc {
-        dbc::parse(DEFAULT_DBC, "bench.dbc").unwrap().dbc
+        dbc::parse(crate::inputs::RIG_DBC, "bench.dbc").unwrap().dbc
     }
 
     /// Two simulated branches: a sensor node on B2, a VDC node on B1; the clock sends

@@ -10,6 +10,7 @@ mod campaign_cmd;
 mod dbc_cmd;
 mod ecu_cmd;
 mod gateway_cmd;
+mod inputs;
 mod output;
 mod plant_cmd;
 mod rig_cmd;

@@ -6,12 +6,12 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::Subcommand;
-use rt_plant::maneuver::{BUILT_IN, Maneuver, SteerSpec};
+use rt_plant::maneuver::SteerSpec;
 use rt_plant::metrics;
-use rt_plant::params::VehicleParams;
 use rt_plant::sim;
 use rt_plant::vehicle::GRAVITY;
 
+use crate::inputs::{load_maneuver, load_vehicle};
 use crate::output::{self, outln};
 
 /// Vehicle-model commands.
@@ -44,33 +44,12 @@ pub fn run(cmd: PlantCommand) -> Result<ExitCode> {
     })
 }
 
-fn load_maneuver(arg: Option<&str>) -> Result<Maneuver> {
-    let Some(arg) = arg else {
-        return Ok(Maneuver::default_step_steer());
-    };
-    let path = std::path::Path::new(arg);
-    if !path.exists() {
-        if let Some(m) = Maneuver::built_in(arg) {
-            return Ok(m);
-        }
-        let names: Vec<&str> = BUILT_IN.iter().map(|(n, _)| *n).collect();
-        anyhow::bail!(
-            "{arg}: no such file and no built-in maneuver of that name (built-ins: {})",
-            names.join(", ")
-        );
-    }
-    Ok(Maneuver::from_file(path)?)
-}
-
 fn run_one(
     maneuver: Option<&str>,
     vehicle: Option<&std::path::Path>,
     out: Option<&std::path::Path>,
 ) -> Result<ExitCode> {
-    let params = match vehicle {
-        Some(p) => VehicleParams::from_file(p)?,
-        None => VehicleParams::default(),
-    };
+    let params = load_vehicle(vehicle)?;
     let maneuver = load_maneuver(maneuver)?;
     let run = sim::run(&params, &maneuver)?;
     let trace = &run.trace;

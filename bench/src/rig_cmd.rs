@@ -22,19 +22,13 @@ use can_port::{
 };
 use clap::{ArgGroup, Args, Subcommand, ValueEnum};
 use crossbeam_channel::Receiver;
-use rt_plant::Maneuver;
-use rt_plant::maneuver::BUILT_IN;
-use rt_plant::params::VehicleParams;
 use rt_plant::plant_loop::{
-    DEFAULT_MAP_TOML, LoopConfig, LoopError, OverrunPolicy, PlantLoop, Record, RunSummary, map,
-    record,
+    LoopConfig, LoopError, OverrunPolicy, PlantLoop, Record, RunSummary, record,
 };
 
+use crate::inputs::{load_dbc, load_maneuver, load_plant_map, load_vehicle};
 use crate::output::{self, out, outln};
 use crate::rt;
-
-/// The default rig network, embedded.
-const DEFAULT_DBC: &str = include_str!("../../deploy/rig/bench.dbc");
 
 /// Rig commands.
 #[derive(Subcommand)]
@@ -119,24 +113,6 @@ pub fn run(cmd: RigCommand) -> Result<ExitCode> {
     })
 }
 
-fn load_maneuver(arg: Option<&str>) -> Result<Maneuver> {
-    let Some(arg) = arg else {
-        return Ok(Maneuver::default_step_steer());
-    };
-    let path = Path::new(arg);
-    if !path.exists() {
-        if let Some(m) = Maneuver::built_in(arg) {
-            return Ok(m);
-        }
-        let names: Vec<&str> = BUILT_IN.iter().map(|(n, _)| *n).collect();
-        bail!(
-            "{arg}: no such file and no built-in maneuver of that name (built-ins: {})",
-            names.join(", ")
-        );
-    }
-    Ok(Maneuver::from_file(path)?)
-}
-
 /// Where the run's files go.
 struct Outputs {
     dir: PathBuf,
@@ -194,23 +170,9 @@ fn run_plant(args: PlantArgs) -> Result<ExitCode> {
         bail!("--period-us must be at least 1");
     }
     let period = Duration::from_micros(args.period_us);
-    let dbc = match &args.dbc {
-        Some(path) => dbc::load(path)?.dbc,
-        None => dbc::parse(DEFAULT_DBC, "<embedded deploy/rig/bench.dbc>")?.dbc,
-    };
-    let io = match &args.map {
-        Some(path) => map::load(path, &dbc, period)?,
-        None => map::compile(
-            DEFAULT_MAP_TOML,
-            "<embedded deploy/rig/plant-map.toml>",
-            &dbc,
-            period,
-        )?,
-    };
-    let params = match &args.vehicle {
-        Some(path) => VehicleParams::from_file(path)?,
-        None => VehicleParams::default(),
-    };
+    let (dbc, _) = load_dbc(args.dbc.as_deref())?;
+    let io = load_plant_map(args.map.as_deref(), &dbc, period)?;
+    let params = load_vehicle(args.vehicle.as_deref())?;
     let maneuver = load_maneuver(args.maneuver.as_deref())?;
     let (maneuver, _) = rt_plant::sim::resolve(&params, &maneuver)?;
     let duration = args.duration.unwrap_or(maneuver.duration_s);

@@ -59,21 +59,16 @@ use fault_scripts::{
 use rt_plant::Maneuver;
 use rt_plant::ecu::vdc_node::NodeStats;
 use rt_plant::ecu::{VdcNode, VdcOutput, VdcParams};
-use rt_plant::maneuver::BUILT_IN;
 use rt_plant::metrics::{self, PaperIndicators};
 use rt_plant::params::VehicleParams;
-use rt_plant::plant_loop::{
-    DEFAULT_MAP_TOML, LoopConfig, LoopError, OverrunPolicy, PlantLoop, Record, map, record,
-};
+use rt_plant::plant_loop::{LoopConfig, LoopError, OverrunPolicy, PlantLoop, Record, record};
 use rt_plant::trace::{Sample, Trace};
 use rt_plant::vehicle::Vehicle;
 use serde_json::{Value, json};
 
+use crate::inputs::{load_dbc, load_maneuver, load_plant_map, load_vehicle};
 use crate::output::{self, out, outln};
 use crate::rt;
-
-/// The default rig network, embedded.
-const DEFAULT_DBC: &str = include_str!("../../deploy/rig/bench.dbc");
 
 /// Fault records kept in memory for the log; beyond it they are counted, not kept.
 const MAX_FAULT_RECORDS: usize = 1 << 20;
@@ -209,24 +204,6 @@ struct Rig {
     bitrate: u32,
 }
 
-fn load_maneuver(arg: Option<&str>) -> Result<Maneuver> {
-    let Some(arg) = arg else {
-        return Ok(Maneuver::default_step_steer());
-    };
-    let path = Path::new(arg);
-    if !path.exists() {
-        if let Some(m) = Maneuver::built_in(arg) {
-            return Ok(m);
-        }
-        let names: Vec<&str> = BUILT_IN.iter().map(|(n, _)| *n).collect();
-        bail!(
-            "{arg}: no such file and no built-in maneuver of that name (built-ins: {})",
-            names.join(", ")
-        );
-    }
-    Ok(Maneuver::from_file(path)?)
-}
-
 /// Runs `bench run`.
 pub fn run(args: RunArgs) -> Result<ExitCode> {
     output::finish(run_rig(args))
@@ -237,26 +214,9 @@ fn run_rig(args: RunArgs) -> Result<ExitCode> {
         bail!("--period-us must be at least 1");
     }
     let period = Duration::from_micros(args.period_us);
-    let (dbc, dbc_name) = match &args.dbc {
-        Some(path) => (dbc::load(path)?.dbc, path.display().to_string()),
-        None => {
-            let name = "<embedded deploy/rig/bench.dbc>";
-            (dbc::parse(DEFAULT_DBC, name)?.dbc, name.to_string())
-        }
-    };
-    let io = match &args.map {
-        Some(path) => map::load(path, &dbc, period)?,
-        None => map::compile(
-            DEFAULT_MAP_TOML,
-            "<embedded deploy/rig/plant-map.toml>",
-            &dbc,
-            period,
-        )?,
-    };
-    let params = match &args.vehicle {
-        Some(path) => VehicleParams::from_file(path)?,
-        None => VehicleParams::default(),
-    };
+    let (dbc, dbc_name) = load_dbc(args.dbc.as_deref())?;
+    let io = load_plant_map(args.map.as_deref(), &dbc, period)?;
+    let params = load_vehicle(args.vehicle.as_deref())?;
     let maneuver = load_maneuver(args.maneuver.as_deref())?;
     let (maneuver, _) = rt_plant::sim::resolve(&params, &maneuver)?;
     let (script, seed) = match &args.script {
@@ -858,7 +818,7 @@ impl SimRig {
         if period.is_zero() {
             bail!("the plant period must be positive");
         }
-        let dbc = dbc::parse(DEFAULT_DBC, "<embedded deploy/rig/bench.dbc>")?.dbc;
+        let (dbc, _) = load_dbc(None)?;
         let params = VehicleParams::default();
         let maneuver = load_maneuver(maneuver)?;
         let (maneuver, _) = rt_plant::sim::resolve(&params, &maneuver)?;
@@ -890,12 +850,7 @@ impl SimRig {
         seed: u64,
         stop: &AtomicBool,
     ) -> Result<Option<SimRunResult>> {
-        let io = map::compile(
-            DEFAULT_MAP_TOML,
-            "<embedded deploy/rig/plant-map.toml>",
-            &self.dbc,
-            self.period,
-        )?;
+        let io = load_plant_map(None, &self.dbc, self.period)?;
         let node = VdcNode::new(
             &self.dbc,
             "<embedded deploy/rig/bench.dbc>",
