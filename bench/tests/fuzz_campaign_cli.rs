@@ -16,8 +16,7 @@ use std::time::{Duration, Instant};
 
 use proptest::prelude::*;
 
-// rt-plant's test mutator; this target uses only some of its helpers.
-#[allow(dead_code)]
+// rt-plant's test mutator (it allows the helpers a target leaves unused).
 #[path = "../../rt-plant/tests/mutate/mod.rs"]
 mod mutate;
 

@@ -17,6 +17,9 @@ use can_port::frame::FD_LENGTHS;
 use can_port::{
     BusEvent, CanFrame, CanPort, PortCounters, PortError, Received, SendError, VirtualClock,
 };
+mod mutate;
+
+use mutate::cases;
 use proptest::prelude::*;
 use rt_plant::ecu::VdcNode;
 use rt_plant::ecu::params::{PA_PER_BAR, VdcParams};
@@ -26,13 +29,6 @@ use rt_plant::params::VehicleParams;
 use rt_plant::plant_loop::{
     ActuatorValues, DEFAULT_MAP_TOML, LoopConfig, PlantIo, PlantLoop, RxStats, map,
 };
-
-fn cases(default: u32) -> u32 {
-    std::env::var("PROPTEST_CASES")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default)
-}
 
 /// The rig's message ids: SAS_Data, YRS_Data, WSS_Data, VDC_BrakeRequest,
 /// VDC_Status, ABS_Status.
@@ -209,20 +205,7 @@ fn check_brake_request(plan: &MessagePlan, frame: &CanFrame) -> Result<(), TestC
 }
 
 fn brake_plan() -> MessagePlan {
-    MessagePlan::new(
-        &rig_dbc(),
-        "bench.dbc",
-        "VDC_BrakeRequest",
-        &[
-            "BrakePressureReqFL",
-            "BrakePressureReqFR",
-            "BrakePressureReqRL",
-            "BrakePressureReqRR",
-        ],
-        Some("VDC_BrkAliveCounter"),
-        Some("VDC_BrkChecksum"),
-    )
-    .unwrap()
+    MessagePlan::brake_pressures(&rig_dbc(), "bench.dbc").unwrap()
 }
 
 fn default_io() -> PlantIo {

@@ -9,7 +9,6 @@
 
 mod mutate;
 
-use std::sync::OnceLock;
 use std::time::Duration;
 
 use std::sync::atomic::AtomicBool;
@@ -25,19 +24,7 @@ use rt_plant::params::{DEFAULT_VEHICLE_TOML, VehicleParams};
 use rt_plant::plant_loop::{ActuatorValues, DEFAULT_MAP_TOML, LoopConfig, PlantLoop, map};
 use rt_plant::vehicle::{Input, Sensors, Vehicle};
 
-use mutate::{location, location_in_text, mutations, no_panic};
-
-fn cases(default: u32) -> u32 {
-    std::env::var("PROPTEST_CASES")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default)
-}
-
-fn rig_dbc() -> &'static dbc::Dbc {
-    static DBC: OnceLock<dbc::Dbc> = OnceLock::new();
-    DBC.get_or_init(rt_plant::ecu::wire::rig_dbc)
-}
+use mutate::{cases, location, location_in_text, mutations, no_panic, rig_dbc};
 
 /// A port that receives nothing and keeps what is sent.
 #[derive(Default)]

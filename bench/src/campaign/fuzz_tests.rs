@@ -6,8 +6,6 @@
 //!
 //! `PROPTEST_CASES` overrides the case count.
 
-use std::sync::OnceLock;
-
 use proptest::prelude::*;
 
 use super::file::load_campaign;
@@ -17,7 +15,7 @@ use super::file::load_campaign;
 #[path = "../../../rt-plant/tests/mutate/mod.rs"]
 mod mutate;
 
-use mutate::{location, location_in_text, mutations, no_panic};
+use mutate::{cases, location, location_in_text, mutations, no_panic, rig_dbc};
 
 /// The shipped campaigns but the paper's 1310-point one (the same shape as c1_delay;
 /// parsing its scripts in every case would make the property slow).
@@ -35,18 +33,6 @@ const SEEDS: [(&str, &str); 3] = [
         include_str!("../../../deploy/campaigns/yrs_counter_freeze.toml"),
     ),
 ];
-
-fn cases(default: u32) -> u32 {
-    std::env::var("PROPTEST_CASES")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default)
-}
-
-fn rig_dbc() -> &'static dbc::Dbc {
-    static DBC: OnceLock<dbc::Dbc> = OnceLock::new();
-    DBC.get_or_init(rt_plant::ecu::wire::rig_dbc)
-}
 
 proptest! {
     #![proptest_config(ProptestConfig {

@@ -419,20 +419,7 @@ mod tests {
         assert_eq!(status.len(), 2, "20 ms cycle: at 0 and 20 ms");
         // 60 deg/s at 90 km/h with 30 deg of steering is heavy oversteer to the left:
         // the right front is braked, and the frame checks out.
-        let plan = MessagePlan::new(
-            &dbc,
-            "t",
-            "VDC_BrakeRequest",
-            &[
-                "BrakePressureReqFL",
-                "BrakePressureReqFR",
-                "BrakePressureReqRL",
-                "BrakePressureReqRR",
-            ],
-            Some("VDC_BrkAliveCounter"),
-            Some("VDC_BrkChecksum"),
-        )
-        .unwrap();
+        let plan = MessagePlan::brake_pressures(&dbc, "t").unwrap();
         let mut out = [None; 4];
         let counter = plan.decode(brake[3].1.data(), &mut out).unwrap();
         assert_eq!(counter, Some(3));

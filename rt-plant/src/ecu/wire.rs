@@ -82,6 +82,24 @@ pub struct MessagePlan {
 }
 
 impl MessagePlan {
+    /// The rig's VDC_BrakeRequest as its receivers read it: the four wheel pressures
+    /// (FL, FR, RL, RR) with its alive counter and checksum.
+    pub fn brake_pressures(dbc: &Dbc, file: &str) -> Result<Self, WireError> {
+        Self::new(
+            dbc,
+            file,
+            "VDC_BrakeRequest",
+            &[
+                "BrakePressureReqFL",
+                "BrakePressureReqFR",
+                "BrakePressureReqRL",
+                "BrakePressureReqRR",
+            ],
+            Some("VDC_BrkAliveCounter"),
+            Some("VDC_BrkChecksum"),
+        )
+    }
+
     /// Compiles `message` of `dbc` with its data `signals` (in this order), and
     /// optional counter and checksum signals. `file` names the DBC in errors.
     pub fn new(

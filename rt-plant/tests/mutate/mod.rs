@@ -3,9 +3,27 @@
 //! replaced by huge, NaN, infinite, negative or zero ones.
 //!
 //! Shared by rt-plant/tests/fuzz_inputs.rs and bench/src/campaign/fuzz_tests.rs
-//! (included there by path: the bench crate has no test library of its own).
+//! (included there by path: the bench crate has no test library of its own), and by
+//! rt-plant/tests/fuzz_frames.rs for [`cases`]; each uses part of it.
+#![allow(dead_code)]
+
+use std::sync::OnceLock;
 
 use proptest::prelude::*;
+
+/// The case count of a property: `PROPTEST_CASES` when set, else `default`.
+pub fn cases(default: u32) -> u32 {
+    std::env::var("PROPTEST_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
+/// The rig DBC, parsed once per test binary.
+pub fn rig_dbc() -> &'static dbc::Dbc {
+    static DBC: OnceLock<dbc::Dbc> = OnceLock::new();
+    DBC.get_or_init(rt_plant::ecu::wire::rig_dbc)
+}
 
 /// Text that means something to a TOML parser, or to the code reading the values.
 pub const TOML_SIGNIFICANT: &[&str] = &[
