@@ -69,8 +69,9 @@ fn main() -> ExitCode {
 }
 
 /// The error and its causes as one line, `error` said once: a cause whose text is
-/// already in the message is left out (library errors that print their OS error also
-/// return it as their source), and a located diagnostic's own `error: ` after its
+/// already in the message is left out (a context that quotes the error it wraps; the
+/// libraries' own errors carry their OS error in the message only), and a located
+/// diagnostic's own `error: ` after its
 /// position (`file:line:col: error: ...`, as `bench dbc check` prints it) is dropped,
 /// since the line already starts with `error: `.
 fn render_error(err: &anyhow::Error) -> String {

@@ -437,7 +437,7 @@ impl UdpLoopbackPort {
     fn io_error(&self, e: std::io::Error) -> PortError {
         PortError::Io {
             name: "loopback".to_string(),
-            source: e,
+            reason: e,
         }
     }
 }

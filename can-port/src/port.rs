@@ -133,20 +133,20 @@ pub enum PortError {
         name: String,
     },
     /// The interface could not be opened or configured.
-    #[error("cannot open CAN interface {name}: {source}")]
+    #[error("cannot open CAN interface {name}: {reason}")]
     Open {
         /// The interface name.
         name: String,
-        /// What the OS said.
-        source: std::io::Error,
+        /// What the OS said (in the message, so not also a `source()`).
+        reason: std::io::Error,
     },
     /// Another OS error while receiving or sending.
-    #[error("CAN interface {name}: {source}")]
+    #[error("CAN interface {name}: {reason}")]
     Io {
         /// The interface name.
         name: String,
-        /// What the OS said.
-        source: std::io::Error,
+        /// What the OS said (in the message, so not also a `source()`).
+        reason: std::io::Error,
     },
     /// A frame from the bus that cannot be represented (bad length, bad id).
     #[error("CAN interface {name}: malformed frame from the bus: {detail}")]

@@ -340,9 +340,9 @@ impl SocketCanPort {
         config: &SocketCanConfig,
         epoch: MonotonicEpoch,
     ) -> Result<Self, PortError> {
-        let open_err = |source: io::Error| PortError::Open {
+        let open_err = |reason: io::Error| PortError::Open {
             name: interface.to_owned(),
-            source,
+            reason,
         };
         let sock = if config.fd {
             Sock::Fd(CanFdSocket::open(interface).map_err(open_err)?)
@@ -423,7 +423,7 @@ impl SocketCanPort {
             }
             _ => PortError::Io {
                 name: self.name.clone(),
-                source: e,
+                reason: e,
             },
         }
     }
@@ -649,5 +649,8 @@ mod tests {
             matches!(err, PortError::Open { ref name, .. } if name == "nosuchcan9"),
             "{err}"
         );
+        // The OS reason is in the message, and not again as a source.
+        assert!(err.to_string().contains("(os error "), "{err}");
+        assert!(std::error::Error::source(&err).is_none());
     }
 }

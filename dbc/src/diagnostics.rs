@@ -63,12 +63,12 @@ impl fmt::Display for ParseError {
 #[derive(Debug, thiserror::Error)]
 pub enum LoadError {
     /// The file could not be read.
-    #[error("cannot read {}: {source}", path.display())]
+    #[error("cannot read {}: {reason}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
-        /// The cause.
-        source: std::io::Error,
+        /// What the OS said (in the message, so not also a `source()`).
+        reason: std::io::Error,
     },
     /// The file was read but is not valid DBC.
     #[error(transparent)]

@@ -66,9 +66,9 @@ pub fn parse(text: &str, file_name: &str) -> Result<Parsed, ParseError> {
 /// warning points at the first byte that is not UTF-8. A file with a UTF-16 byte
 /// order mark is decoded as UTF-16, with a warning.
 pub fn load(path: &Path) -> Result<Parsed, LoadError> {
-    let bytes = std::fs::read(path).map_err(|source| LoadError::Io {
+    let bytes = std::fs::read(path).map_err(|reason| LoadError::Io {
         path: path.to_path_buf(),
-        source,
+        reason,
     })?;
     let file_name = path.display().to_string();
     let (encoding, bom_len) = match bytes.get(..2) {

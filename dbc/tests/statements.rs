@@ -626,6 +626,10 @@ fn load_reads_cp1252_with_a_warning() {
     );
     let missing = load(&dir.join("missing.dbc")).unwrap_err();
     assert!(missing.to_string().contains("missing.dbc"), "{missing}");
+    // The OS reason is in the message once, and not again as a source (a cause chain
+    // printed in full would say it twice).
+    assert!(missing.to_string().contains("(os error 2)"), "{missing}");
+    assert!(std::error::Error::source(&missing).is_none());
     std::fs::remove_dir_all(&dir).ok();
 }
 

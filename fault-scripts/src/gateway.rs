@@ -247,13 +247,12 @@ pub struct GatewayStats {
 
 /// A port failed; the gateway cannot go on.
 #[derive(Debug, thiserror::Error)]
-#[error("gateway branch {branch:?}: {source}")]
+#[error("gateway branch {branch:?}: {port_error}")]
 pub struct GatewayError {
     /// The branch whose port failed.
     pub branch: Branch,
-    /// What the port said.
-    #[source]
-    pub source: PortError,
+    /// What the port said (in the message, so not also a `source()`).
+    pub port_error: PortError,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -383,7 +382,7 @@ impl<P1: CanPort, P2: CanPort> Gateway<P1, P2> {
                     Branch::B1 => self.b1.try_recv(),
                     Branch::B2 => self.b2.try_recv(),
                 }
-                .map_err(|source| GatewayError { branch, source })?;
+                .map_err(|port_error| GatewayError { branch, port_error })?;
                 let Some(item) = item else { break };
                 received += 1;
                 match item {
@@ -509,7 +508,10 @@ impl<P1: CanPort, P2: CanPort> Gateway<P1, P2> {
                 self.stats.send_refused += 1;
                 Ok(true)
             }
-            Err(SendError::Port(source)) => Err(GatewayError { branch: to, source }),
+            Err(SendError::Port(port_error)) => Err(GatewayError {
+                branch: to,
+                port_error,
+            }),
         }
     }
 

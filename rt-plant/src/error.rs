@@ -7,12 +7,12 @@ use serde::de::DeserializeOwned;
 #[derive(Debug, thiserror::Error)]
 pub enum ParamError {
     /// The file could not be read.
-    #[error("{file}: cannot read: {source}")]
+    #[error("{file}: cannot read: {reason}")]
     Io {
         /// The file.
         file: String,
-        /// The reason.
-        source: std::io::Error,
+        /// What the OS said (in the message, so not also a `source()`).
+        reason: std::io::Error,
     },
     /// TOML syntax, an unknown key, a missing key or a value of the wrong type.
     #[error("{file}:{line}:{column}: {message}")]

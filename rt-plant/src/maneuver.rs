@@ -240,9 +240,9 @@ impl Maneuver {
     /// Reads a maneuver file.
     pub fn from_file(path: &std::path::Path) -> Result<Self, ParamError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ParamError::Io {
+        let text = std::fs::read_to_string(path).map_err(|reason| ParamError::Io {
             file: file.clone(),
-            source,
+            reason,
         })?;
         Self::from_toml_str(&text, &file)
     }

@@ -70,8 +70,10 @@ fn syntax_error_is_located() {
 
 #[test]
 fn missing_file_is_named() {
-    let err = VehicleParams::from_file(std::path::Path::new("/nonexistent/car.toml"))
-        .unwrap_err()
-        .to_string();
+    let err = VehicleParams::from_file(std::path::Path::new("/nonexistent/car.toml")).unwrap_err();
+    // The OS reason is in the message, and not again as a source.
+    assert!(std::error::Error::source(&err).is_none());
+    let err = err.to_string();
     assert!(err.contains("/nonexistent/car.toml"), "{err}");
+    assert!(err.contains("(os error 2)"), "{err}");
 }

@@ -202,9 +202,9 @@ fn located(text: &str, file: &str, (key, message): (&'static str, String)) -> Pa
 
 fn read(path: &std::path::Path) -> Result<(String, String), ParamError> {
     let file = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| ParamError::Io {
+    let text = std::fs::read_to_string(path).map_err(|reason| ParamError::Io {
         file: file.clone(),
-        source,
+        reason,
     })?;
     Ok((text, file))
 }

@@ -29,12 +29,12 @@ pub const DEFAULT_MAP_TOML: &str = include_str!("../../../deploy/rig/plant-map.t
 #[derive(Debug, thiserror::Error)]
 pub enum MapError {
     /// The file could not be read.
-    #[error("{file}: cannot read: {source}")]
+    #[error("{file}: cannot read: {reason}")]
     Io {
         /// The file.
         file: String,
-        /// The reason.
-        source: std::io::Error,
+        /// What the OS said (in the message, so not also a `source()`).
+        reason: std::io::Error,
     },
     /// Syntax, a wrong key, or a value that does not fit the DBC or the loop.
     #[error("{file}:{line}:{column}: {message}")]
@@ -236,9 +236,9 @@ fn line_column(text: &str, at: usize) -> (usize, usize) {
 /// Reads a mapping file and compiles it (see [`compile`]).
 pub fn load(path: &std::path::Path, dbc: &Dbc, period: Duration) -> Result<PlantIo, MapError> {
     let file = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| MapError::Io {
+    let text = std::fs::read_to_string(path).map_err(|reason| MapError::Io {
         file: file.clone(),
-        source,
+        reason,
     })?;
     compile(&text, &file, dbc, period)
 }
