@@ -14,6 +14,53 @@ pub enum RunError {
     /// amplitude factor has nothing to multiply.
     #[error("the slowly increasing steer at 80 km/h never reached 0.3 g lateral acceleration")]
     ReferenceNotReached,
+    /// The state left the finite numbers: parameters that pass the file's checks can
+    /// still be too stiff or too light for the maneuver's step, or simply absurd.
+    #[error(
+        "the model diverged at t = {t:.3} s ({quantity} = {value}): check the vehicle \
+         file's values and the maneuver's step_s"
+    )]
+    Diverged {
+        /// Time of the first sample that is not finite [s].
+        t: f64,
+        /// The output that went first.
+        quantity: &'static str,
+        /// Its value (infinite or NaN).
+        value: f64,
+    },
+}
+
+/// The first output of `sample` that is not finite, by name.
+fn non_finite(sample: &Sample) -> Option<(&'static str, f64)> {
+    let o = &sample.out;
+    let s = &o.sensors;
+    [
+        ("yaw_rate", s.yaw_rate),
+        ("lateral_acceleration", s.lateral_acceleration),
+        ("speed", s.speed),
+        ("sideslip", s.sideslip),
+        ("x", o.x),
+        ("y", o.y),
+        ("roll", o.roll),
+        ("pitch", o.pitch),
+        ("heave", o.heave),
+    ]
+    .into_iter()
+    .chain(s.wheel_speed.map(|w| ("wheel_speed", w)))
+    .chain(o.normal_load.map(|f| ("normal_load", f)))
+    .find(|(_, v)| !v.is_finite())
+}
+
+/// `trace` whole, or where it first left the finite numbers.
+fn finite(trace: Trace) -> Result<Trace, RunError> {
+    match trace
+        .samples
+        .iter()
+        .find_map(|s| non_finite(s).map(|(q, v)| (s.t, q, v)))
+    {
+        Some((t, quantity, value)) => Err(RunError::Diverged { t, quantity, value }),
+        None => Ok(trace),
+    }
 }
 
 /// A finished run.
@@ -44,7 +91,7 @@ pub fn resolve(
         return Ok((maneuver.clone(), None));
     };
     let sis = Maneuver::built_in("fmvss126_sis").expect("built in");
-    let trace = simulate(params, &sis, Integrator::default());
+    let trace = finite(simulate(params, &sis, Integrator::default()))?;
     let a = metrics::sis_reference_angle(&trace).ok_or(RunError::ReferenceNotReached)?;
     let mut resolved = maneuver.clone();
     resolved.steer = SteerSpec::SineWithDwell {
@@ -57,10 +104,11 @@ pub fn resolve(
     Ok((resolved, Some(a)))
 }
 
-/// Runs `maneuver` on `params` (resolving a sine-with-dwell factor first).
+/// Runs `maneuver` on `params` (resolving a sine-with-dwell factor first); a run whose
+/// state leaves the finite numbers is an error saying when and where.
 pub fn run(params: &VehicleParams, maneuver: &Maneuver) -> Result<Run, RunError> {
     let (resolved, reference_angle) = resolve(params, maneuver)?;
-    let trace = simulate(params, &resolved, Integrator::default());
+    let trace = finite(simulate(params, &resolved, Integrator::default()))?;
     Ok(Run {
         maneuver: resolved,
         reference_angle,

@@ -77,3 +77,21 @@ fn missing_file_is_named() {
     assert!(err.contains("/nonexistent/car.toml"), "{err}");
     assert!(err.contains("(os error 2)"), "{err}");
 }
+
+#[test]
+fn a_run_that_leaves_the_finite_numbers_is_an_error_saying_when() {
+    let maneuver = rt_plant::Maneuver::default_step_steer();
+    // Passes the file's checks (finite, positive), and is absurd.
+    let mut p = VehicleParams::default();
+    p.geometry.wheel_radius_m = 1e300;
+    let err = rt_plant::sim::run(&p, &maneuver).unwrap_err();
+    let text = err.to_string();
+    let rt_plant::sim::RunError::Diverged { t, value, .. } = err else {
+        panic!("expected a divergence, got {text}")
+    };
+    assert!((0.0..5.0).contains(&t), "{t}");
+    assert!(!value.is_finite());
+    assert!(text.contains("diverged at t ="), "{text}");
+    // The shipped car runs through.
+    assert!(rt_plant::sim::run(&VehicleParams::default(), &maneuver).is_ok());
+}
