@@ -386,6 +386,7 @@ fn run_sim(args: SimArgs) -> Result<ExitCode> {
             .collect::<Result<_>>()?,
     };
     let run = closed_loop::run(&params, &maneuver, &options, &dbc, &dbc_name)?;
+    rt_plant::sim::check_finite(&run.trace)?;
     outln!("vehicle:  {}", params.name);
     outln!("maneuver: {}", maneuver.name);
     if let Some(a) = reference {
@@ -497,6 +498,7 @@ fn run_fmvss(args: FmvssArgs) -> Result<ExitCode> {
                     ..ClosedLoopOptions::default()
                 };
                 let run = closed_loop::run(&params, &m, &options, &dbc, &dbc_name)?;
+                rt_plant::sim::check_finite(&run.trace)?;
                 let r =
                     fmvss::evaluate(&run.trace, &m, a).context("not a sine-with-dwell trace")?;
                 if with {

@@ -113,3 +113,29 @@ fn a_dbc_syntax_error_says_error_once_before_its_position() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_vehicle_that_makes_the_model_diverge_is_an_error_in_open_and_closed_loop() {
+    let dir = std::env::temp_dir().join(format!("cli_errors_diverge_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let shipped = std::fs::read_to_string("../rt-plant/data/bmw_320i.toml").unwrap();
+    let absurd = shipped.replace("wheel_radius_m = 0.344", "wheel_radius_m = 1e300");
+    assert_ne!(
+        absurd, shipped,
+        "no wheel_radius_m = 0.344 in the shipped vehicle"
+    );
+    let path = dir.join("absurd.toml");
+    std::fs::write(&path, absurd).unwrap();
+    let path = path.to_str().unwrap();
+    for args in [
+        &["plant", "run", "--vehicle", path][..],
+        &["ecu", "sim", "--vehicle", path][..],
+    ] {
+        let stderr = failing(args);
+        assert!(
+            stderr.starts_with("error: the model diverged at t = "),
+            "{args:?}: {stderr}"
+        );
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

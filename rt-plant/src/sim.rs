@@ -51,16 +51,21 @@ fn non_finite(sample: &Sample) -> Option<(&'static str, f64)> {
     .find(|(_, v)| !v.is_finite())
 }
 
-/// `trace` whole, or where it first left the finite numbers.
-fn finite(trace: Trace) -> Result<Trace, RunError> {
+/// Where `trace` first left the finite numbers, as [`RunError::Diverged`] (for any
+/// trace: the open-loop runs here check theirs, a closed-loop caller checks its own).
+pub fn check_finite(trace: &Trace) -> Result<(), RunError> {
     match trace
         .samples
         .iter()
         .find_map(|s| non_finite(s).map(|(q, v)| (s.t, q, v)))
     {
         Some((t, quantity, value)) => Err(RunError::Diverged { t, quantity, value }),
-        None => Ok(trace),
+        None => Ok(()),
     }
+}
+
+fn finite(trace: Trace) -> Result<Trace, RunError> {
+    check_finite(&trace).map(|()| trace)
 }
 
 /// A finished run.
