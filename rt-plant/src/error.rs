@@ -82,3 +82,59 @@ pub(crate) fn locate_key(text: &str, key: &str) -> Option<(usize, usize)> {
     }
     None
 }
+
+/// A failed value check: the dotted key and what is wrong with its value.
+pub(crate) type Check = Result<(), (&'static str, String)>;
+
+/// `v` must be finite and above zero.
+pub(crate) fn positive(key: &'static str, v: f64) -> Check {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err((key, format!("must be a finite number > 0, got {v}")))
+    }
+}
+
+/// `v` must be finite and not negative.
+pub(crate) fn non_negative(key: &'static str, v: f64) -> Check {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err((key, format!("must be a finite number >= 0, got {v}")))
+    }
+}
+
+/// `v` must be finite.
+pub(crate) fn finite(key: &'static str, v: f64) -> Check {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err((key, format!("must be finite, got {v}")))
+    }
+}
+
+/// A failed check as [`ParamError::NonPhysical`], at the key's value in `text`.
+pub(crate) fn located(
+    text: &str,
+    file: &str,
+    (key, message): (&'static str, String),
+) -> ParamError {
+    let (line, column) = locate_key(text, key).unwrap_or((0, 0));
+    ParamError::NonPhysical {
+        file: file.to_string(),
+        key: key.to_string(),
+        line,
+        column,
+        message,
+    }
+}
+
+/// A parameter file's text and the name errors give it.
+pub(crate) fn read_file(path: &std::path::Path) -> Result<(String, String), ParamError> {
+    let file = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|reason| ParamError::Io {
+        file: file.clone(),
+        reason,
+    })?;
+    Ok((text, file))
+}

@@ -7,7 +7,7 @@
 
 use serde::Deserialize;
 
-use crate::error::{ParamError, parse_toml};
+use crate::error::{Check, ParamError, finite, located, parse_toml, positive, read_file};
 
 /// The maneuvers shipped with the crate, embedded: (name, TOML text). The first is the
 /// default (the paper's ISO 7401 step steer).
@@ -224,47 +224,20 @@ impl Maneuver {
     /// Parses and checks a maneuver; `file` names it in errors.
     pub fn from_toml_str(text: &str, file: &str) -> Result<Self, ParamError> {
         let m: Self = parse_toml(text, file)?;
-        m.check().map_err(|(key, message)| {
-            let (line, column) = crate::error::locate_key(text, key).unwrap_or((0, 0));
-            ParamError::NonPhysical {
-                file: file.to_string(),
-                key: key.to_string(),
-                line,
-                column,
-                message,
-            }
-        })?;
+        m.check().map_err(|e| located(text, file, e))?;
         Ok(m)
     }
 
     /// Reads a maneuver file.
     pub fn from_file(path: &std::path::Path) -> Result<Self, ParamError> {
-        let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|reason| ParamError::Io {
-            file: file.clone(),
-            reason,
-        })?;
+        let (text, file) = read_file(path)?;
         Self::from_toml_str(&text, &file)
     }
 
-    fn check(&self) -> Result<(), (&'static str, String)> {
-        fn positive(key: &'static str, v: f64) -> Result<(), (&'static str, String)> {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err((key, format!("must be a finite number > 0, got {v}")))
-            }
-        }
-        fn finite(key: &'static str, v: f64) -> Result<(), (&'static str, String)> {
-            if v.is_finite() {
-                Ok(())
-            } else {
-                Err((key, format!("must be finite, got {v}")))
-            }
-        }
+    fn check(&self) -> Check {
         // The aim point is `max(preview_min_m, preview_s * speed)` ahead: a preview
         // that overflows to infinity at driving speeds steers NaN.
-        fn preview(preview_s: f64, preview_min_m: f64) -> Result<(), (&'static str, String)> {
+        fn preview(preview_s: f64, preview_min_m: f64) -> Check {
             positive("steer.preview_s", preview_s)?;
             positive("steer.preview_min_m", preview_min_m)?;
             if preview_s > MAX_PREVIEW_S {
@@ -281,10 +254,7 @@ impl Maneuver {
             }
             Ok(())
         }
-        fn increasing<const N: usize>(
-            key: &'static str,
-            pts: &[[f64; N]],
-        ) -> Result<(), (&'static str, String)> {
+        fn increasing<const N: usize>(key: &'static str, pts: &[[f64; N]]) -> Check {
             if pts.is_empty() {
                 return Err((key, "needs at least one point".into()));
             }

@@ -6,7 +6,9 @@
 
 use serde::Deserialize;
 
-use crate::error::{ParamError, locate_key, parse_toml};
+use crate::error::{
+    Check, ParamError, finite, located, non_negative, parse_toml, positive, read_file,
+};
 
 /// The default vehicle file, embedded so the bench runs with no files around.
 pub const DEFAULT_VEHICLE_TOML: &str = include_str!("../data/bmw_320i.toml");
@@ -220,52 +222,18 @@ impl VehicleParams {
     /// Parses and checks a vehicle file; `file` names it in errors.
     pub fn from_toml_str(text: &str, file: &str) -> Result<Self, ParamError> {
         let params: Self = parse_toml(text, file)?;
-        params.check().map_err(|(key, message)| {
-            let (line, column) = locate_key(text, key).unwrap_or((0, 0));
-            ParamError::NonPhysical {
-                file: file.to_string(),
-                key: key.to_string(),
-                line,
-                column,
-                message,
-            }
-        })?;
+        params.check().map_err(|e| located(text, file, e))?;
         Ok(params)
     }
 
     /// Reads, parses and checks a vehicle file.
     pub fn from_file(path: &std::path::Path) -> Result<Self, ParamError> {
-        let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|reason| ParamError::Io {
-            file: file.clone(),
-            reason,
-        })?;
+        let (text, file) = read_file(path)?;
         Self::from_toml_str(&text, &file)
     }
 
     /// The first non-physical value as (dotted key, reason).
-    fn check(&self) -> Result<(), (&'static str, String)> {
-        fn positive(key: &'static str, v: f64) -> Result<(), (&'static str, String)> {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err((key, format!("must be a finite number > 0, got {v}")))
-            }
-        }
-        fn non_negative(key: &'static str, v: f64) -> Result<(), (&'static str, String)> {
-            if v.is_finite() && v >= 0.0 {
-                Ok(())
-            } else {
-                Err((key, format!("must be a finite number >= 0, got {v}")))
-            }
-        }
-        fn finite(key: &'static str, v: f64) -> Result<(), (&'static str, String)> {
-            if v.is_finite() {
-                Ok(())
-            } else {
-                Err((key, format!("must be finite, got {v}")))
-            }
-        }
+    fn check(&self) -> Check {
         let m = &self.mass;
         positive("mass.sprung_kg", m.sprung_kg)?;
         non_negative("mass.unsprung_front_axle_kg", m.unsprung_front_axle_kg)?;

@@ -5,7 +5,7 @@
 
 use serde::Deserialize;
 
-use crate::error::{ParamError, locate_key, parse_toml};
+use crate::error::{Check, ParamError, located, non_negative, parse_toml, positive, read_file};
 use crate::vehicle::GRAVITY;
 
 /// The default VDC calibration, embedded.
@@ -158,24 +158,6 @@ pub struct AbsParams {
     pub max_reference_deceleration_g: f64,
 }
 
-type Check = Result<(), (&'static str, String)>;
-
-fn positive(key: &'static str, v: f64) -> Check {
-    if v.is_finite() && v > 0.0 {
-        Ok(())
-    } else {
-        Err((key, format!("must be a finite number > 0, got {v}")))
-    }
-}
-
-fn non_negative(key: &'static str, v: f64) -> Check {
-    if v.is_finite() && v >= 0.0 {
-        Ok(())
-    } else {
-        Err((key, format!("must be a finite number >= 0, got {v}")))
-    }
-}
-
 /// Longest time a calibration may give [s] (11.6 days, longer than any run): the
 /// ECUs turn these into `Duration`s, which cannot hold much beyond 1.8e19 s.
 const MAX_TIME_S: f64 = 1e6;
@@ -187,26 +169,6 @@ fn time_s(key: &'static str, v: f64) -> Check {
         return Err((key, format!("must be at most {MAX_TIME_S} s, got {v}")));
     }
     Ok(())
-}
-
-fn located(text: &str, file: &str, (key, message): (&'static str, String)) -> ParamError {
-    let (line, column) = locate_key(text, key).unwrap_or((0, 0));
-    ParamError::NonPhysical {
-        file: file.to_string(),
-        key: key.to_string(),
-        line,
-        column,
-        message,
-    }
-}
-
-fn read(path: &std::path::Path) -> Result<(String, String), ParamError> {
-    let file = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|reason| ParamError::Io {
-        file: file.clone(),
-        reason,
-    })?;
-    Ok((text, file))
 }
 
 impl Default for VdcParams {
@@ -226,7 +188,7 @@ impl VdcParams {
 
     /// Reads a calibration file.
     pub fn from_file(path: &std::path::Path) -> Result<Self, ParamError> {
-        let (text, file) = read(path)?;
+        let (text, file) = read_file(path)?;
         Self::from_toml_str(&text, &file)
     }
 
@@ -354,7 +316,7 @@ impl AbsParams {
 
     /// Reads a calibration file.
     pub fn from_file(path: &std::path::Path) -> Result<Self, ParamError> {
-        let (text, file) = read(path)?;
+        let (text, file) = read_file(path)?;
         Self::from_toml_str(&text, &file)
     }
 

@@ -9,7 +9,7 @@
 
 use serde::Deserialize;
 
-use crate::error::{ParamError, parse_toml};
+use crate::error::{ParamError, located, parse_toml, read_file};
 use crate::vehicle::Sensors;
 
 /// One channel's imperfections, in the signal's SI unit (rad, rad/s, m/s^2).
@@ -69,14 +69,8 @@ impl SensorParams {
                 && c.delay_s.is_finite()
                 && (0.0..=1.0).contains(&c.delay_s));
             if bad {
-                let (line, column) = crate::error::locate_key(text, key).unwrap_or((0, 0));
-                return Err(ParamError::NonPhysical {
-                    file: file.to_string(),
-                    key: key.to_string(),
-                    line,
-                    column,
-                    message: "needs finite offset, noise_std >= 0 and delay_s in 0..=1 s".into(),
-                });
+                let message = "needs finite offset, noise_std >= 0 and delay_s in 0..=1 s";
+                return Err(located(text, file, (key, message.into())));
             }
         }
         Ok(p)
@@ -84,11 +78,7 @@ impl SensorParams {
 
     /// Reads a sensor-model file.
     pub fn from_file(path: &std::path::Path) -> Result<Self, ParamError> {
-        let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|reason| ParamError::Io {
-            file: file.clone(),
-            reason,
-        })?;
+        let (text, file) = read_file(path)?;
         Self::from_toml_str(&text, &file)
     }
 }
