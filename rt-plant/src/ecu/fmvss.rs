@@ -17,7 +17,7 @@ use crate::metrics;
 use crate::params::VehicleParams;
 use crate::sim;
 use crate::trace::Trace;
-use crate::vehicle::{GRAVITY, Integrator};
+use crate::vehicle::Integrator;
 
 /// The steering-wheel angle [rad] at which the slowly increasing steer (built-in
 /// `fmvss126_sis`, 13.5 deg/s at 80 km/h) reaches 0.3 g, from a least-squares line
@@ -25,33 +25,7 @@ use crate::vehicle::{GRAVITY, Integrator};
 pub fn reference_angle(params: &VehicleParams) -> Option<f64> {
     let sis = Maneuver::built_in("fmvss126_sis")?;
     let trace = sim::simulate(params, &sis, Integrator::default());
-    reference_angle_of(&trace)
-}
-
-/// [`reference_angle`] from a slowly-increasing-steer trace.
-pub fn reference_angle_of(trace: &Trace) -> Option<f64> {
-    let (lo, hi) = (0.1 * GRAVITY, 0.375 * GRAVITY);
-    let (mut n, mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0);
-    for s in &trace.samples {
-        let ay = s.out.sensors.lateral_acceleration.abs();
-        if ay > hi {
-            break;
-        }
-        if ay >= lo {
-            let x = s.input.steer_sw.abs();
-            n += 1.0;
-            sx += x;
-            sy += ay;
-            sxx += x * x;
-            sxy += x * ay;
-        }
-    }
-    if n < 10.0 {
-        return None;
-    }
-    let slope = (n * sxy - sx * sy) / (n * sxx - sx * sx);
-    let intercept = (sy - slope * sx) / n;
-    (slope.is_finite() && slope > 0.0).then(|| (0.3 * GRAVITY - intercept) / slope)
+    metrics::sis_reference_angle(&trace)
 }
 
 /// The standard's amplitude factors: 1.5 A, then steps of 0.5 A up to 6.5 A or
