@@ -194,6 +194,31 @@ struct LoopOutcome {
     interrupted: bool,
 }
 
+impl LoopOutcome {
+    /// What [`drive`] returned, with the counters of the rig's parts after the run
+    /// (`ports`: the plant's and the VDC's).
+    fn collect<G1: CanPort, G2: CanPort>(
+        stop: &AtomicBool,
+        (records, vdc_steps, error): (Vec<Record>, Vec<VdcStep>, Option<String>),
+        node: Option<&VdcNode>,
+        gateway: &Gateway<G1, G2>,
+        [plant_port, vdc_port]: [PortCounters; 2],
+    ) -> Self {
+        let (g1, g2) = gateway.ports();
+        LoopOutcome {
+            interrupted: stop.load(Ordering::Relaxed),
+            records,
+            vdc_steps,
+            vdc_stats: node.map(VdcNode::stats),
+            gateway: *gateway.stats(),
+            gateway_ports: [g1.counters(), g2.counters()],
+            plant_port,
+            vdc_port,
+            error,
+        }
+    }
+}
+
 /// The parts of the rig, before they are put on ports.
 struct Rig {
     plant: PlantLoop,
@@ -420,18 +445,13 @@ fn run_sim(mut rig: Rig, stop: &AtomicBool) -> (PlantLoop, LoopOutcome, CollectS
         &mut sink,
         stop,
     );
-    let (g1, g2) = gateway.ports();
-    let outcome = LoopOutcome {
-        interrupted: stop.load(Ordering::Relaxed),
-        records,
-        vdc_steps,
-        vdc_stats: rig.node.as_ref().map(VdcNode::stats),
-        gateway: *gateway.stats(),
-        gateway_ports: [g1.counters(), g2.counters()],
-        plant_port: plant_port.counters(),
-        vdc_port: vdc_port.counters(),
-        error,
-    };
+    let outcome = LoopOutcome::collect(
+        stop,
+        (records, vdc_steps, error),
+        rig.node.as_ref(),
+        &gateway,
+        [plant_port.counters(), vdc_port.counters()],
+    );
     (rig.plant, outcome, sink)
 }
 
@@ -484,18 +504,13 @@ fn run_can(
             }
         }
     }
-    let (g1, g2) = gateway.ports();
-    let outcome = LoopOutcome {
-        interrupted: stop.load(Ordering::Relaxed),
-        records,
-        vdc_steps,
-        vdc_stats: rig.node.as_ref().map(VdcNode::stats),
-        gateway: *gateway.stats(),
-        gateway_ports: [g1.counters(), g2.counters()],
-        plant_port: plant_port.counters(),
-        vdc_port: vdc_port.counters(),
-        error,
-    };
+    let outcome = LoopOutcome::collect(
+        stop,
+        (records, vdc_steps, error),
+        rig.node.as_ref(),
+        &gateway,
+        [plant_port.counters(), vdc_port.counters()],
+    );
     Ok((rig.plant, outcome, sink))
 }
 
