@@ -5,9 +5,10 @@
 //! stops in a shorter distance (the Magic Formula tyre gives less force sliding than
 //! at its peak slip). `-- --nocapture` prints the numbers.
 
-use integration_tests::rig::rig_closed_loop;
+use integration_tests::rig::{Ecus, rig_closed_loop};
+use rig::SimRun;
 use rt_plant::ecu::AbsParams;
-use rt_plant::ecu::closed_loop::{ClosedLoopOptions, ClosedLoopRun};
+use rt_plant::trace::Trace;
 use rt_plant::{Maneuver, VehicleParams};
 
 const BRAKING: &str = r#"
@@ -23,32 +24,25 @@ ramp_s = 0.1
 points = [[0.5, 0.0, 0.0, 0.0, 0.0], [0.6, 15e6, 15e6, 15e6, 15e6]]
 "#;
 
-fn run(abs: Option<AbsParams>) -> ClosedLoopRun {
+fn run(abs: Option<AbsParams>) -> SimRun {
     let m = Maneuver::from_toml_str(BRAKING, "braking.toml").expect("valid maneuver");
-    let options = ClosedLoopOptions {
+    let ecus = Ecus {
         abs,
-        ..ClosedLoopOptions::default()
+        ..Ecus::default()
     };
-    rig_closed_loop(&VehicleParams::default(), &m, &options)
+    rig_closed_loop(&VehicleParams::default(), &m, &ecus)
 }
 
 /// (distance from the start of braking to standstill [m], largest slip ratio while
 /// faster than 5 m/s after the first 0.3 s of braking).
-fn stop_and_slip(r: &ClosedLoopRun) -> (f64, f64) {
-    let start = r
-        .trace
-        .samples
-        .iter()
-        .find(|s| s.t >= 0.5)
-        .expect("samples");
+fn stop_and_slip(r: &Trace) -> (f64, f64) {
+    let start = r.samples.iter().find(|s| s.t >= 0.5).expect("samples");
     let stop = r
-        .trace
         .samples
         .iter()
         .find(|s| s.t > 0.5 && s.out.sensors.speed < 0.1)
         .expect("the car stops within the run");
     let slip = r
-        .trace
         .samples
         .iter()
         .filter(|s| s.t > 0.9 && s.out.sensors.speed > 5.0)
@@ -61,18 +55,22 @@ fn stop_and_slip(r: &ClosedLoopRun) -> (f64, f64) {
 fn abs_keeps_the_wheels_turning_and_shortens_the_stop() {
     let off = run(None);
     let on = run(Some(AbsParams::default()));
-    let (d_off, slip_off) = stop_and_slip(&off);
-    let (d_on, slip_on) = stop_and_slip(&on);
-    let active = on.ecu.iter().filter(|s| s.abs_active).count();
+    let (d_off, slip_off) = stop_and_slip(&off.trace());
+    let (d_on, slip_on) = stop_and_slip(&on.trace());
+    let active = on.abs_active_periods();
     println!("full braking from 100 km/h     no ABS     ABS");
     println!("  stopping distance [m]   {d_off:9.2} {d_on:9.2}");
     println!("  largest slip ratio      {slip_off:9.3} {slip_on:9.3}");
-    println!("  ABS active in {active} of {} cycles", on.ecu.len());
+    println!(
+        "  ABS active in {active} of {} periods",
+        on.outcome.records.len()
+    );
     assert!(
         slip_off > 0.9,
         "without ABS the wheels lock: slip {slip_off}"
     );
     assert!(slip_on < 0.35, "with ABS the slip stays bounded: {slip_on}");
-    assert!(active > 10, "the ABS controlled");
+    assert!(active > 100, "the ABS controlled");
+    assert_eq!(off.abs_active_periods(), 0);
     assert!(d_on < d_off, "ABS stop {d_on:.2} m, locked {d_off:.2} m");
 }

@@ -1,8 +1,9 @@
 //! The closed loop on real SocketCAN (the vcan VM): `bench ecu vdc --can vcan0` as one
 //! process, `bench rig plant --can vcan0` as another, on a single bus (no gateway),
 //! running the paper's step steer in wall time. The same maneuver then runs in-process
-//! (rt_plant::ecu::closed_loop: same VDC node, frames handed over directly, one VDC
-//! cycle of transport delay) and the paper's four indicators must agree within 5 %.
+//! in virtual time (the rig library's closed loop: the same plant and VDC node on the
+//! simulated buses, through the gateway) and the paper's four indicators must agree
+//! within 5 %.
 //!
 //! The plant's trace.csv has the inputs the vehicle got each period (steering,
 //! throttle, brake pressures) and its yaw rate but not its sideslip, so the run is
@@ -19,12 +20,11 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use integration_tests::rig::{assert_indicators_agree, print_indicators, rig_closed_loop};
+use integration_tests::rig::{Ecus, assert_indicators_agree, print_indicators, rig_closed_loop};
 use integration_tests::vcan::{
     MAX_STEP_GAP_S, PERIOD_US, assert_interfaces, bench_bin, first_undisturbed_run, period_s,
 };
 use rt_plant::ecu::VdcParams;
-use rt_plant::ecu::closed_loop::ClosedLoopOptions;
 use rt_plant::metrics::{self, PaperIndicators};
 use rt_plant::trace::{Sample, Trace};
 use rt_plant::vehicle::{Input, Vehicle};
@@ -215,15 +215,15 @@ fn run_and_compare(attempt: usize) -> Result<(), f64> {
         maneuver.initial_speed_kmh / 3.6,
     );
     maneuver.step_s = period_s();
-    let options = ClosedLoopOptions {
+    let ecus = Ecus {
         vdc: Some(VdcParams::default()),
         // The rig's plant applies the VDC's requests as they come (no ABS there).
         abs: None,
-        ..ClosedLoopOptions::default()
+        ..Ecus::default()
     };
-    let in_process = rig_closed_loop(&params, &maneuver, &options);
+    let in_process = rig_closed_loop(&params, &maneuver, &ecus);
     let a: PaperIndicators = metrics::paper_indicators(&on_can);
-    let b = metrics::paper_indicators(&in_process.trace);
+    let b = in_process.indicators();
     print_indicators(
         "paper's step steer, VDC and plant processes on vcan0 vs in-process",
         ("vcan", &a),

@@ -1,25 +1,24 @@
 //! FMVSS 126 sine with dwell at 80 km/h on the default vehicle, without and with the
-//! emulated VDC (in-process, every VDC input through a rig-DBC frame, 10 ms cycle, one
-//! cycle of transport delay on the brake request). The standard's amplitude series:
+//! emulated VDC (the rig library's closed loop: plant, gateway and VDC on the simulated
+//! buses, every VDC input through a rig-DBC frame, 10 ms cycle). The standard's amplitude series:
 //! 1.5 A in steps of 0.5 A up to 6.5 A (or 270 deg), A = the 0.3 g angle of the slowly
 //! increasing steer. Prints the table; `cargo test -p integration-tests --test
 //! vdc_fmvss126 -- --nocapture` shows it.
 
-use integration_tests::rig::rig_closed_loop;
+use integration_tests::rig::{Ecus, rig_closed_loop};
 use rt_plant::VehicleParams;
-use rt_plant::ecu::closed_loop::ClosedLoopOptions;
 use rt_plant::ecu::fmvss::{self, SwdResult};
 use rt_plant::ecu::{AbsParams, VdcParams};
 
 fn run(params: &VehicleParams, a: f64, factor: f64, vdc: Option<VdcParams>) -> SwdResult {
     let m = fmvss::sine_with_dwell(factor * a.to_degrees());
-    let options = ClosedLoopOptions {
+    let ecus = Ecus {
         vdc,
         abs: Some(AbsParams::default()),
-        ..ClosedLoopOptions::default()
+        ..Ecus::default()
     };
-    let r = rig_closed_loop(params, &m, &options);
-    fmvss::evaluate(&r.trace, &m, a).expect("a sine-with-dwell trace")
+    let r = rig_closed_loop(params, &m, &ecus);
+    fmvss::evaluate(&r.trace(), &m, a).expect("a sine-with-dwell trace")
 }
 
 fn row(tag: &str, r: &SwdResult) -> String {

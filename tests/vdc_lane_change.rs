@@ -3,13 +3,14 @@
 //! the rig DBC. At the standard's 80 km/h the car alone spins on the way back (this
 //! car's grip is short of what the lanes ask at that speed); the VDC keeps it from
 //! spinning. At 67 km/h the car alone slides out of a lane by 0.2 m, and with the VDC
-//! it stays inside every lane.
+//! it stays inside every lane. The runs are the rig library's closed loop (plant,
+//! gateway and VDC on the simulated buses).
 //! `cargo test -p integration-tests --test vdc_lane_change -- --nocapture` prints the
 //! numbers.
 
-use integration_tests::rig::{print_indicators, rig_closed_loop};
+use integration_tests::rig::{Ecus, print_indicators, rig_closed_loop};
+use rig::SimRun;
 use rt_plant::Maneuver;
-use rt_plant::ecu::closed_loop::{ClosedLoopOptions, ClosedLoopRun};
 use rt_plant::ecu::{AbsParams, VdcParams};
 use rt_plant::maneuver::SteerSpec;
 use rt_plant::metrics::{self, GateResult, PaperIndicators};
@@ -22,20 +23,20 @@ fn lane_change_at(speed_kmh: f64) -> Maneuver {
     m
 }
 
-fn run(maneuver: &Maneuver, vdc: Option<VdcParams>) -> ClosedLoopRun {
-    let options = ClosedLoopOptions {
+fn run(maneuver: &Maneuver, vdc: Option<VdcParams>) -> SimRun {
+    let ecus = Ecus {
         vdc,
         abs: Some(AbsParams::default()),
-        ..ClosedLoopOptions::default()
+        ..Ecus::default()
     };
-    rig_closed_loop(&VehicleParams::default(), maneuver, &options)
+    rig_closed_loop(&VehicleParams::default(), maneuver, &ecus)
 }
 
-fn gates(maneuver: &Maneuver, run: &ClosedLoopRun) -> Option<GateResult> {
+fn gates(maneuver: &Maneuver, run: &SimRun) -> Option<GateResult> {
     let SteerSpec::Path { gates, .. } = &maneuver.steer else {
         panic!("the lane change is a path")
     };
-    metrics::gates(&run.trace, gates)
+    metrics::gates(&run.trace(), gates)
 }
 
 fn peak_sideslip_deg(p: &PaperIndicators) -> f64 {
@@ -46,10 +47,7 @@ fn compare(speed_kmh: f64) -> [(PaperIndicators, Option<GateResult>); 2] {
     let m = lane_change_at(speed_kmh);
     let off = run(&m, None);
     let on = run(&m, Some(VdcParams::default()));
-    let (a, b) = (
-        metrics::paper_indicators(&off.trace),
-        metrics::paper_indicators(&on.trace),
-    );
+    let (a, b) = (off.indicators(), on.indicators());
     print_indicators(
         &format!("ISO 3888-2 double lane change entered at {speed_kmh} km/h"),
         ("VDC off", &a),

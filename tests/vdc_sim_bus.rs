@@ -1,110 +1,71 @@
-//! The VDC node on the simulated bus in virtual time against the rig's own plant
-//! (rt_plant::plant_loop, the code behind `bench rig plant`): the same node as the
-//! `bench ecu vdc` process, on a `SimPort` instead of SocketCAN, driven from one
-//! thread with one `SimClock`. The paper's step steer: the four indicators agree
-//! within 5 % with the in-process closed loop (frames handed over directly), and two
-//! runs give the same bytes (virtual time is deterministic).
-//!
-//! The plant's records carry the inputs the vehicle got, not its sideslip, so the run
-//! is replayed through the vehicle model; the replay must give the recorded yaw rate
-//! exactly.
+//! The rig library's closed loop on the simulated buses, in virtual time: the plant on
+//! B2, the VDC node (the same node as the `bench ecu vdc` process) on B1 and the
+//! gateway between them, driven from one thread by one `SimClock`. The paper's step
+//! steer: every frame the VDC gets is good, the VDC brakes, the frames on the buses and
+//! the counters of the ports, the gateway and the fault engine agree with each other,
+//! and two runs give the same bytes (virtual time is deterministic).
 
-use std::sync::atomic::AtomicBool;
-use std::time::Duration;
+use integration_tests::rig::{Ecus, step_steer_closed_loop};
+use rt_plant::ecu::VdcParams;
 
-use can_port::{CanPort, Clock, SimClock};
-use integration_tests::rig::{
-    assert_indicators_agree, print_indicators, rig_sim_bus, step_steer_closed_loop,
-    step_steer_plant_loop,
-};
-use rt_plant::ecu::closed_loop::ClosedLoopOptions;
-use rt_plant::ecu::wire::rig_dbc;
-use rt_plant::ecu::{VdcNode, VdcParams};
-use rt_plant::metrics::{self, PaperIndicators};
-use rt_plant::plant_loop::{OverrunPolicy, Record};
-use rt_plant::trace::{Sample, Trace};
-use rt_plant::vehicle::{Input, Vehicle};
-use rt_plant::{Maneuver, VehicleParams};
-
-const PERIOD: Duration = Duration::from_millis(1);
-
-/// One run: plant loop and VDC node on one simulated bus. Returns the plant's records
-/// and the number of VDC steps that intervened.
-fn run_on_sim_bus() -> (Vec<Record>, u64) {
-    let dbc = rig_dbc();
-    let maneuver = Maneuver::default_step_steer();
-    let mut plant = step_steer_plant_loop(&dbc, PERIOD, OverrunPolicy::Warn, true);
-    let bus = rig_sim_bus();
-    let mut plant_port = bus.add_node("plant");
-    let mut vdc_port = bus.add_node("vdc");
-    let mut clock = SimClock::new(bus);
-    let mut node = VdcNode::new(&dbc, "bench.dbc", VdcParams::default()).expect("rig DBC");
-    let (tx, rx) = crossbeam_channel::unbounded();
-    let stop = AtomicBool::new(false);
-    let periods = (maneuver.duration_s / PERIOD.as_secs_f64()).round() as u64;
-    let mut interventions = 0;
-    for _ in 0..periods {
-        plant
-            .run(&mut clock, &mut plant_port, 1, Some(&tx), &stop)
-            .expect("plant period");
-        if let Some(out) = node.run_port(&mut vdc_port, clock.now()).expect("sim port") {
-            interventions += u64::from(out.intervention);
-        }
-    }
-    drop(tx);
-    let s = node.stats();
+#[test]
+fn the_closed_loop_on_the_sim_buses_is_consistent_and_deterministic() {
+    let ecus = Ecus {
+        vdc: Some(VdcParams::default()),
+        record_buses: true,
+        ..Ecus::default()
+    };
+    let run = step_steer_closed_loop(&ecus);
+    let o = &run.outcome;
+    assert!(run.complete);
+    assert_eq!(o.records.len(), 5000);
+    let s = o.vdc_stats.expect("a VDC");
     assert_eq!(
         s.bad_checksum + s.bad_counter + s.invalid + s.bad_length,
         0,
         "{s:?}"
     );
-    assert!(s.accepted >= 1200, "{s:?}");
-    assert_eq!(vdc_port.counters().queue_full, 0);
-    (rx.iter().collect(), interventions)
-}
+    // SAS_Data and YRS_Data every 10 ms, WSS_Data every 20 ms, for 5 s.
+    assert_eq!(s.accepted, 500 + 500 + 250, "{s:?}");
+    assert!(o.vdc_interventions() > 0, "the VDC never braked");
+    assert_eq!(o.vdc_port.queue_full, 0);
 
-fn replay(records: &[Record]) -> Trace {
-    let maneuver = Maneuver::default_step_steer();
-    let mut vehicle = Vehicle::new(VehicleParams::default(), maneuver.initial_speed_kmh / 3.6);
-    let mut trace = Trace::with_capacity(records.len());
-    for r in records {
-        assert_eq!(
-            vehicle.sensors().yaw_rate,
-            r.sensors.yaw_rate,
-            "period {}",
-            r.period
-        );
-        let input: Input = r.input;
-        let out = vehicle.step(&input, PERIOD.as_secs_f64());
-        trace.samples.push(Sample { t: r.t, input, out });
-    }
-    trace
-}
-
-#[test]
-fn vdc_on_the_sim_bus_matches_the_in_process_closed_loop_and_is_deterministic() {
-    let (records, interventions) = run_on_sim_bus();
-    assert!(interventions > 0, "the VDC never braked");
-    let on_bus = replay(&records);
-    let options = ClosedLoopOptions {
-        vdc: Some(VdcParams::default()),
-        abs: None,
-        ..ClosedLoopOptions::default()
-    };
-    let direct = step_steer_closed_loop(&options);
-    let a: PaperIndicators = metrics::paper_indicators(&on_bus);
-    let b = metrics::paper_indicators(&direct.trace);
-    print_indicators(
-        "paper's step steer, VDC node on the sim bus vs in-process",
-        ("sim bus", &a),
-        ("in-process", &b),
+    // What crossed: the gateway forwarded every frame it received (an empty script),
+    // each frame of one bus appears on the other, and the engine counted them.
+    let [b1, b2] = run.bus_frames.as_ref().expect("recorded");
+    let g = &o.gateway;
+    assert_eq!(o.faults[1].received, g.received[1]);
+    assert_eq!(o.faults[1].forwarded, g.received[1]);
+    assert_eq!(o.faults[0].forwarded, g.received[0]);
+    assert_eq!(g.sent[0], g.received[1]);
+    assert_eq!(g.sent[1], g.received[0]);
+    assert_eq!(o.faults[0].dropped + o.faults[1].dropped, 0);
+    // B1 carries the VDC's frames and the sensor frames the gateway sent; B2 the
+    // plant's and the forwarded VDC frames.
+    assert_eq!(b1.len() as u64, o.vdc_port.sent + g.sent[0]);
+    assert_eq!(b2.len() as u64, o.plant_port.sent + g.sent[1]);
+    let sensor_ids = [0x0C2, 0x130, 0x1A0];
+    let on_b2: Vec<_> = b2
+        .iter()
+        .filter(|(_, f)| sensor_ids.contains(&f.raw_id()))
+        .map(|(_, f)| *f)
+        .collect();
+    let on_b1: Vec<_> = b1
+        .iter()
+        .filter(|(_, f)| sensor_ids.contains(&f.raw_id()))
+        .map(|(_, f)| *f)
+        .collect();
+    assert_eq!(
+        on_b1[..],
+        on_b2[..on_b1.len()],
+        "forwarded in order, untouched"
     );
-    assert_indicators_agree(("sim bus", &a), ("in-process", &b));
 
-    let (again, _) = run_on_sim_bus();
-    assert_eq!(records.len(), again.len());
-    for (x, y) in records.iter().zip(&again) {
-        assert_eq!(x.input, y.input, "period {}", x.period);
-        assert_eq!(x.tx_counters, y.tx_counters, "period {}", x.period);
-    }
+    // Byte for byte: the records as trace.csv (NaN before the first brake request
+    // would not compare equal as a number).
+    let again = step_steer_closed_loop(&ecus);
+    let csv = |r: &rig::SimRun| rig::files::trace_csv(r.plant.io(), &r.outcome.records);
+    assert!(csv(&run) == csv(&again), "two runs gave different traces");
+    assert!(o.vdc_steps == again.outcome.vdc_steps);
+    assert!(run.bus_frames == again.bus_frames);
 }

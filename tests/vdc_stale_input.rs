@@ -4,7 +4,8 @@
 //! intervention threshold the diagnostic fires (VDC_Status says Degraded), the
 //! fallback runs, and when the frames come back the VDC recovers after its recovery
 //! time. Everything is read off the VDC's outputs and off the VDC_Status frames it
-//! sent, decoded through the rig DBC.
+//! sent (recorded on its bus), decoded through the rig DBC. The cut is a drop fault on
+//! the gateway, B2->B1, as in a campaign.
 //!
 //! - YRS_Data withheld: yaw rate and lateral acceleration both gone, nothing to close
 //!   the loop on: the fallback releases the brakes (mode Fault).
@@ -12,8 +13,8 @@
 //!   the measured yaw rate (mode Fallback).
 
 use dbc::codec::MessageCodec;
-use integration_tests::rig::step_steer_closed_loop;
-use rt_plant::ecu::closed_loop::{ClosedLoopOptions, ClosedLoopRun, Withhold};
+use integration_tests::rig::{EcuSample, Ecus, ecu_samples, step_steer_closed_loop};
+use rig::{SimRun, Withhold};
 use rt_plant::ecu::vdc::{SignalSet, VdcMode, VdcOutput};
 use rt_plant::ecu::wire::rig_dbc;
 use rt_plant::ecu::{AbsParams, VdcParams};
@@ -21,10 +22,17 @@ use rt_plant::vehicle::GRAVITY;
 
 const CUT_FROM: f64 = 1.3;
 const CUT_UNTIL: f64 = 1.6;
+/// The cut as the VDC sees it: the gateway drops the frames that reach it in
+/// [CUT_FROM, CUT_UNTIL), which the sensors sent on their 10 ms cycle at the same
+/// phase as the VDC's steps; a frame sent at a step's time is still on its way (bus,
+/// gateway, bus) at that step, so the VDC misses the first dropped frame one cycle
+/// later and sees the first frame after the cut one cycle after it ends.
+const SEEN_FROM: f64 = CUT_FROM + 0.01;
+const SEEN_UNTIL: f64 = CUT_UNTIL + 0.01;
 const EPS: f64 = 1e-9;
 
-fn run_with_cut(raw_id: u32) -> ClosedLoopRun {
-    let options = ClosedLoopOptions {
+fn run_with_cut(raw_id: u32) -> SimRun {
+    let ecus = Ecus {
         vdc: Some(VdcParams::default()),
         abs: Some(AbsParams::default()),
         withhold: vec![Withhold {
@@ -32,16 +40,17 @@ fn run_with_cut(raw_id: u32) -> ClosedLoopRun {
             from_s: CUT_FROM,
             until_s: CUT_UNTIL,
         }],
-        ..ClosedLoopOptions::default()
+        record_buses: true,
+        ..Ecus::default()
     };
-    step_steer_closed_loop(&options)
+    step_steer_closed_loop(&ecus)
 }
 
 /// Walks the cut: the held value (read by `value`) stays the last one received until
 /// the diagnostic fires after `threshold`, then `degraded_check` holds for every
 /// degraded cycle; returns (time to fire, time to recover after the frames return).
 fn check_cut(
-    run: &ClosedLoopRun,
+    run: &SimRun,
     signal: SignalSet,
     threshold: f64,
     mode_when_degraded: VdcMode,
@@ -51,10 +60,10 @@ fn check_cut(
     let params = VdcParams::default();
     let cycle = params.cycle_s;
     let recovery = params.diagnostics.recovery_s;
-    let last_before = run
-        .ecu
+    let ecu: Vec<EcuSample> = ecu_samples(run);
+    let last_before = ecu
         .iter()
-        .rfind(|s| s.t < CUT_FROM - EPS)
+        .rfind(|s| s.t < SEEN_FROM - EPS)
         .expect("cycles before the cut");
     let held = value(&last_before.vdc);
     assert!(
@@ -63,11 +72,11 @@ fn check_cut(
     );
     let mut fired_at = None;
     let mut recovered_at = None;
-    for s in &run.ecu {
+    for s in &ecu {
         let o = &s.vdc;
-        if s.t < CUT_FROM - EPS {
+        if s.t < SEEN_FROM - EPS {
             assert!(!o.degraded, "degraded before the cut at {}", s.t);
-        } else if s.t < CUT_UNTIL - EPS {
+        } else if s.t < SEEN_UNTIL - EPS {
             assert!(o.held.contains(signal), "not held at {}", s.t);
             if o.degraded {
                 fired_at.get_or_insert(s.t);
@@ -84,8 +93,8 @@ fn check_cut(
             assert_eq!(o.mode, VdcMode::Active);
         }
     }
-    let fired = fired_at.expect("the diagnostic fired during the cut") - CUT_FROM;
-    let recovered = recovered_at.expect("the VDC recovered") - CUT_UNTIL;
+    let fired = fired_at.expect("the diagnostic fired during the cut") - SEEN_FROM;
+    let recovered = recovered_at.expect("the VDC recovered") - SEEN_UNTIL;
     // The last frame before the cut came one cycle before it; the diagnostic fires at
     // the first step where the signal has been missing longer than the threshold.
     assert!(
@@ -103,13 +112,15 @@ fn check_cut(
     let degraded = status.signal_index("VDC_Degraded").unwrap();
     let mode = status.signal_index("VDC_Mode").unwrap();
     let read = |data: &[u8], i| status.decode_signal(data, i).unwrap().1;
-    let degraded_frames: Vec<f64> = run
-        .status_frames
+    let status_id = dbc.message_by_name("VDC_Status").unwrap().id.id();
+    let b1 = &run.bus_frames.as_ref().expect("the buses were recorded")[0];
+    let degraded_frames: Vec<f64> = b1
         .iter()
+        .filter(|(_, f)| f.raw_id() == status_id)
         .filter(|(_, f)| read(f.data(), degraded) == 1.0)
         .map(|(t, f)| {
             assert_eq!(read(f.data(), mode), f64::from(mode_when_degraded.raw()));
-            *t
+            t.as_secs_f64()
         })
         .collect();
     assert!(
@@ -119,8 +130,8 @@ fn check_cut(
     let status_cycle = 0.02;
     let first = degraded_frames[0];
     let last = degraded_frames[degraded_frames.len() - 1];
-    assert!(first >= CUT_FROM + fired - EPS && first <= CUT_FROM + fired + status_cycle);
-    assert!(last >= CUT_UNTIL - EPS && last < CUT_UNTIL + recovered);
+    assert!(first >= SEEN_FROM + fired - EPS && first <= SEEN_FROM + fired + status_cycle);
+    assert!(last >= SEEN_UNTIL - EPS && last < SEEN_UNTIL + recovered);
     (fired, recovered)
 }
 

@@ -1,27 +1,27 @@
 //! The paper's maneuver, ISO 7401 step steer (100 deg in 0.25 s at 100 km/h), with the
-//! emulated VDC off and on (in-process, every input through a rig-DBC frame): the
-//! paper's four indicators side by side. The VDC must reduce the peak sideslip, and
+//! emulated VDC off and on (the rig library's closed loop on the simulated buses,
+//! every input through a rig-DBC frame): the paper's four indicators side by side. The VDC must reduce the peak sideslip, and
 //! the ABS stays idle (nobody brakes hard enough to lock a wheel).
 //! `cargo test -p integration-tests --test vdc_step_steer -- --nocapture` prints them.
 
-use integration_tests::rig::{print_indicators, step_steer_closed_loop};
-use rt_plant::ecu::closed_loop::{ClosedLoopOptions, ClosedLoopRun};
+use integration_tests::rig::{Ecus, ecu_samples, print_indicators, step_steer_closed_loop};
+use rig::SimRun;
 use rt_plant::ecu::sensors::{ChannelParams, SensorParams};
 use rt_plant::ecu::{AbsParams, VdcParams};
-use rt_plant::metrics::{self, PaperIndicators};
+use rt_plant::metrics::PaperIndicators;
 
-fn run(vdc: Option<VdcParams>) -> ClosedLoopRun {
-    run_with(vdc, SensorParams::default())
+fn run(vdc: Option<VdcParams>) -> SimRun {
+    run_with(vdc, None)
 }
 
-fn run_with(vdc: Option<VdcParams>, sensors: SensorParams) -> ClosedLoopRun {
-    let options = ClosedLoopOptions {
+fn run_with(vdc: Option<VdcParams>, sensors: Option<SensorParams>) -> SimRun {
+    let ecus = Ecus {
         vdc,
         abs: Some(AbsParams::default()),
         sensors,
-        ..ClosedLoopOptions::default()
+        ..Ecus::default()
     };
-    step_steer_closed_loop(&options)
+    step_steer_closed_loop(&ecus)
 }
 
 fn peak_sideslip(p: &PaperIndicators) -> f64 {
@@ -32,25 +32,25 @@ fn peak_sideslip(p: &PaperIndicators) -> f64 {
 fn vdc_reduces_peak_sideslip_in_the_papers_step_steer() {
     let off = run(None);
     let on = run(Some(VdcParams::default()));
-    let a = metrics::paper_indicators(&off.trace);
-    let b = metrics::paper_indicators(&on.trace);
+    let a = off.indicators();
+    let b = on.indicators();
+    let on_ecu = ecu_samples(&on);
     print_indicators(
         "ISO 7401 step steer, 100 deg in 0.25 s at 100 km/h",
         ("VDC off", &a),
         ("VDC on", &b),
     );
-    let interventions = on.ecu.iter().filter(|s| s.vdc.intervention).count();
-    let peak_bar = on
-        .ecu
+    let interventions = on_ecu.iter().filter(|s| s.vdc.intervention).count();
+    let peak_bar = on_ecu
         .iter()
         .flat_map(|s| s.vdc.brake_pa)
         .fold(0.0f64, f64::max)
         / 1e5;
     println!(
         "  VDC intervening in {interventions} of {} cycles, peak request {peak_bar:.1} bar",
-        on.ecu.len()
+        on_ecu.len()
     );
-    let final_speed = |r: &ClosedLoopRun| r.trace.samples.last().unwrap().out.sensors.speed * 3.6;
+    let final_speed = |r: &SimRun| r.outcome.records.last().unwrap().out.sensors.speed * 3.6;
     println!(
         "  final speed               [km/h]  {:9.2} {:9.2}",
         final_speed(&off),
@@ -64,25 +64,39 @@ fn vdc_reduces_peak_sideslip_in_the_papers_step_steer() {
     );
     assert!(interventions > 0, "the VDC never braked");
     assert!(
-        !on.ecu.iter().any(|s| s.vdc.degraded),
+        !on_ecu.iter().any(|s| s.vdc.degraded),
         "no input was missing"
     );
     // Without the VDC nobody brakes: the ABS is idle, as in the paper. With it, the
     // ABS may only act on the wheel the VDC brakes (slip control of its request).
-    assert!(
-        !off.ecu.iter().any(|s| s.abs_active),
+    assert_eq!(
+        off.abs_active_periods(),
+        0,
         "the ABS must stay idle in a step steer without braking"
     );
-    let abs_cycles = on.ecu.iter().filter(|s| s.abs_active).count();
-    println!("  ABS slip control in {abs_cycles} cycles (on the VDC's braked wheel)");
+    let abs_cycles = on_ecu.iter().filter(|s| s.abs_active).count();
+    println!("  ABS slip control in {abs_cycles} VDC cycles (on the VDC's braked wheel)");
     assert!(
-        on.ecu
+        on_ecu
             .windows(2)
             .all(|w| !w[1].abs_active || w[0].vdc.intervention || w[1].vdc.intervention),
         "the ABS acted while the VDC was not braking"
     );
-    assert_eq!(on.vdc_stats.bad_checksum + on.vdc_stats.bad_counter, 0);
-    assert_eq!(on.brake_request_rejected, 0);
+    let stats = on.outcome.vdc_stats.expect("a VDC");
+    assert_eq!(stats.bad_checksum + stats.bad_counter, 0);
+    // The hydraulic unit accepted every brake request.
+    let summary = on.plant.summary(None);
+    let brakes = summary
+        .rx
+        .iter()
+        .find(|m| m.name == "VDC_BrakeRequest")
+        .expect("the plant receives the brake requests");
+    assert!(brakes.stats.accepted > 400, "{:?}", brakes.stats);
+    assert_eq!(
+        brakes.stats.accepted, brakes.stats.frames,
+        "{:?}",
+        brakes.stats
+    );
 }
 
 #[test]
@@ -103,9 +117,9 @@ fn vdc_copes_with_sensor_noise_offset_and_delay() {
         longitudinal_acceleration: ch(0.0, 0.1, 0.0),
         wheel_speed: ch(0.0, 0.05, 0.0),
     };
-    let off = metrics::paper_indicators(&run(None).trace);
-    let noisy = run_with(Some(VdcParams::default()), sensors);
-    let on = metrics::paper_indicators(&noisy.trace);
+    let off = run(None).indicators();
+    let noisy = run_with(Some(VdcParams::default()), Some(sensors));
+    let on = noisy.indicators();
     println!(
         "with sensor noise: peak sideslip {:.3} deg (no VDC {:.3} deg), max yaw rate {:.3} deg/s",
         peak_sideslip(&on).to_degrees(),
@@ -115,14 +129,13 @@ fn vdc_copes_with_sensor_noise_offset_and_delay() {
     assert!(peak_sideslip(&on) < 0.8 * peak_sideslip(&off));
     // No false interventions on the straight before the steer.
     assert!(
-        noisy
-            .ecu
+        ecu_samples(&noisy)
             .iter()
             .filter(|s| s.t < 1.0)
             .all(|s| !s.vdc.intervention),
         "the VDC braked on the straight"
     );
     // Deterministic: same seed, same run.
-    let again = run_with(Some(VdcParams::default()), sensors);
-    assert_eq!(noisy.trace, again.trace);
+    let again = run_with(Some(VdcParams::default()), Some(sensors));
+    assert_eq!(noisy.trace(), again.trace());
 }

@@ -4,28 +4,21 @@
 //! `bench ecu fmvss126` runs the standard's sine-with-dwell series without and with
 //! the VDC and prints the criteria.
 
-use std::fs::File;
-use std::io::{BufWriter, Write};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
-use can_port::{CanPort, Clock, SocketCanPort, WallClock};
 use clap::{Args, Subcommand};
-use rt_plant::Maneuver;
-use rt_plant::ecu::closed_loop::{self, ClosedLoopOptions, ClosedLoopRun, Withhold};
+use rig::ecu::{VdcOnCan, ecu_setup, fmvss126_series, run_closed_loop};
+use rig::files::{self, write_atomic};
+use rig::inputs::{load_abs, load_dbc, load_maneuver, load_sensors, load_vdc, load_vehicle};
+use rig::{SimRun, Withhold, withhold_script};
 use rt_plant::ecu::fmvss;
-use rt_plant::ecu::sensors::SensorParams;
-use rt_plant::ecu::vdc::VdcOutput;
-use rt_plant::ecu::{AbsParams, VdcNode, VdcParams};
 use rt_plant::maneuver::SteerSpec;
-use rt_plant::metrics;
-use rt_plant::params::VehicleParams;
 
-use crate::inputs::{load_dbc, load_maneuver, load_vehicle};
 use crate::output::{self, outln};
 
 /// ECU commands.
@@ -85,7 +78,8 @@ pub struct SimArgs {
     #[arg(long)]
     no_abs: bool,
     /// Keep frames of an id from the VDC in a window: ID:FROM_S:UNTIL_S (id in hex
-    /// with 0x, or decimal), e.g. 0x130:1.3:1.6. Repeatable.
+    /// with 0x, or decimal), e.g. 0x130:1.3:1.6; a drop fault on the gateway, B2->B1.
+    /// Repeatable.
     #[arg(long, value_name = "ID:FROM:UNTIL")]
     withhold: Vec<String>,
     /// Network DBC (default: the embedded deploy/rig/bench.dbc).
@@ -122,42 +116,6 @@ pub fn run(cmd: EcuCommand) -> Result<ExitCode> {
     })
 }
 
-fn load_vdc(path: Option<&Path>) -> Result<VdcParams> {
-    Ok(match path {
-        Some(p) => VdcParams::from_file(p)?,
-        None => VdcParams::default(),
-    })
-}
-
-const STEP_CSV_HEADER: &str = "t_s,mode,active,intervention,degraded,missing_bits,held_bits,\
-yaw_rate_target_rad_s,yaw_rate_rad_s,steer_sw_rad,speed_m_s,sideslip_rad,yaw_moment_nm,\
-brake_fl_pa,brake_fr_pa,brake_rl_pa,brake_rr_pa";
-
-fn step_csv_line(t: f64, o: &VdcOutput, line: &mut String) {
-    use std::fmt::Write as _;
-    let u = &o.used;
-    let _ = writeln!(
-        line,
-        "{t},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-        o.mode.raw(),
-        u8::from(o.active),
-        u8::from(o.intervention),
-        u8::from(o.degraded),
-        o.missing.bits(),
-        o.held.bits(),
-        o.yaw_rate_target,
-        u.yaw_rate,
-        u.steer_sw,
-        u.speed,
-        u.sideslip,
-        u.yaw_moment,
-        o.brake_pa[0],
-        o.brake_pa[1],
-        o.brake_pa[2],
-        o.brake_pa[3]
-    );
-}
-
 fn run_vdc(args: VdcArgs) -> Result<ExitCode> {
     let (dbc, dbc_name) = load_dbc(args.dbc.as_deref())?;
     let params = load_vdc(args.params.as_deref())?;
@@ -166,109 +124,29 @@ fn run_vdc(args: VdcArgs) -> Result<ExitCode> {
     {
         bail!("--duration must be a positive number of seconds, got {d}");
     }
-    let mut node = VdcNode::new(&dbc, &dbc_name, params.clone())?;
     let stop = Arc::new(AtomicBool::new(false));
-    {
-        let stop = Arc::clone(&stop);
-        if let Err(e) = ctrlc::set_handler(move || stop.store(true, Ordering::Relaxed)) {
-            eprintln!("warning: cannot catch Ctrl-C ({e}); it will kill the ECU without release");
-        }
-    }
-    // Step records go to a writer thread through a bounded channel: the control loop
-    // never blocks on the file; what does not fit is counted.
-    let (log_tx, writer) = match &args.log {
-        Some(path) => {
-            let file =
-                File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-            let (tx, rx) = crossbeam_channel::bounded::<(f64, VdcOutput)>(4096);
-            let path = path.clone();
-            let handle = std::thread::Builder::new()
-                .name("vdc-log".into())
-                .spawn(move || -> Result<u64> {
-                    let mut out = BufWriter::new(file);
-                    writeln!(out, "{STEP_CSV_HEADER}")?;
-                    let mut line = String::with_capacity(256);
-                    let mut rows = 0;
-                    for (t, o) in rx.iter() {
-                        line.clear();
-                        step_csv_line(t, &o, &mut line);
-                        out.write_all(line.as_bytes())
-                            .with_context(|| format!("writing {}", path.display()))?;
-                        rows += 1;
-                    }
-                    out.flush()?;
-                    Ok(rows)
-                })
-                .context("cannot start the log writer thread")?;
-            (Some(tx), Some(handle))
-        }
-        None => (None, None),
-    };
-
-    let mut clock = WallClock::new();
-    // The port error's text names the interface and the OS error already (with `?` the
-    // OS error would be printed twice, once more as the source).
-    let mut port = SocketCanPort::open_default(&args.can, clock.epoch())
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let cycle = node.cycle();
-    let end = args.duration.map(Duration::from_secs_f64);
+    crate::signals::stop_on_ctrl_c(&stop, "it will kill the ECU without release");
+    let name = params.name.clone();
+    let node = VdcOnCan::open(&dbc, &dbc_name, params, &args.can)?;
     outln!(
-        "VDC on {} ({}), cycle {} ms, DBC {dbc_name}; Ctrl-C stops",
+        "VDC on {} ({name}), cycle {} ms, DBC {dbc_name}; Ctrl-C stops",
         args.can,
-        params.name,
-        cycle.as_secs_f64() * 1e3
+        node.cycle().as_secs_f64() * 1e3
     );
-    let mut deadline = clock.now();
-    let mut log_dropped = 0u64;
-    let mut interventions = 0u64;
-    let mut degraded_steps = 0u64;
-    let mut failure = None;
-    while !stop.load(Ordering::Relaxed) {
-        let now = clock.now();
-        if end.is_some_and(|e| now >= e) {
-            break;
-        }
-        match node.run_port(&mut port, now) {
-            Ok(Some(out)) => {
-                interventions += u64::from(out.intervention);
-                degraded_steps += u64::from(out.degraded);
-                if let Some(tx) = &log_tx
-                    && tx.try_send((now.as_secs_f64(), out)).is_err()
-                {
-                    log_dropped += 1;
-                }
-            }
-            Ok(None) => {}
-            Err(e) => {
-                failure = Some(e);
-                break;
-            }
-        }
-        deadline += cycle;
-        if deadline < clock.now() {
-            deadline = clock.now();
-        }
-        clock.sleep_until(deadline);
-    }
-    // Release: one brake request with zero pressures, so the hydraulic unit lets go
-    // now rather than at its own timeout.
-    let release = node.release_frame();
-    let released = port.try_send(&release).is_ok();
-    drop(log_tx);
-    let rows = match writer {
-        Some(h) => Some(
-            h.join()
-                .map_err(|_| anyhow::anyhow!("the log writer thread panicked"))??,
-        ),
-        None => None,
-    };
-    let s = node.stats();
-    let c = port.counters();
+    let r = node.run(
+        args.duration.map(Duration::from_secs_f64),
+        &stop,
+        args.log.as_deref(),
+    )?;
+    let s = &r.stats;
+    let c = &r.port;
     outln!(
-        "steps {}, intervening {interventions}, degraded {degraded_steps}; frames accepted {}, \
+        "steps {}, intervening {}, degraded {}; frames accepted {}, \
          bad checksum {}, bad counter {}, invalid {}, short {}; sent {}, send dropped {}; \
          port sent {} received {}; release {}",
         s.steps,
+        r.interventions,
+        r.degraded,
         s.accepted,
         s.bad_checksum,
         s.bad_counter,
@@ -278,12 +156,12 @@ fn run_vdc(args: VdcArgs) -> Result<ExitCode> {
         s.send_dropped,
         c.sent,
         c.received,
-        if released { "sent" } else { "NOT sent" }
+        if r.released { "sent" } else { "NOT sent" }
     );
-    if let Some(rows) = rows {
-        outln!("log: {rows} rows, {log_dropped} dropped");
+    if let Some(rows) = r.log_rows {
+        outln!("log: {rows} rows, {} dropped", r.log_dropped);
     }
-    if let Some(e) = failure {
+    if let Some(e) = r.failure {
         // Each port error names the interface; its Display carries the OS error.
         return Err(anyhow::anyhow!("{e}"));
     }
@@ -320,23 +198,8 @@ fn parse_withhold(text: &str) -> Result<Withhold> {
     })
 }
 
-/// Resolves a sine with dwell given as an amplitude factor with the FMVSS 126 angle
-/// of [`fmvss::reference_angle`].
-fn resolve(params: &VehicleParams, maneuver: Maneuver) -> Result<(Maneuver, Option<f64>)> {
-    if let SteerSpec::SineWithDwell {
-        amplitude_factor: Some(factor),
-        ..
-    } = maneuver.steer
-    {
-        let a = fmvss::reference_angle(params)
-            .context("the slowly increasing steer never reached 0.3 g")?;
-        return Ok((fmvss::sine_with_dwell(factor * a.to_degrees()), Some(a)));
-    }
-    Ok((maneuver, None))
-}
-
-fn print_indicators(label: &str, run: &ClosedLoopRun) {
-    let p = metrics::paper_indicators(&run.trace);
+fn print_indicators(label: &str, run: &SimRun) {
+    let p = run.indicators();
     outln!("{label}");
     outln!(
         "  max yaw rate              {:9.3} deg/s",
@@ -357,67 +220,62 @@ fn print_indicators(label: &str, run: &ClosedLoopRun) {
 }
 
 fn run_sim(args: SimArgs) -> Result<ExitCode> {
-    let params = load_vehicle(args.vehicle.as_deref())?;
-    let (dbc, dbc_name) = load_dbc(args.dbc.as_deref())?;
-    let (maneuver, reference) = resolve(&params, load_maneuver(args.maneuver.as_deref())?)?;
-    let sensors = match &args.sensors {
-        Some(p) => SensorParams::from_file(p)?,
-        None => SensorParams::default(),
-    };
-    let options = ClosedLoopOptions {
-        vdc: if args.no_vdc {
-            None
-        } else {
-            Some(load_vdc(args.vdc_params.as_deref())?)
-        },
-        abs: if args.no_abs {
-            None
-        } else {
-            Some(match &args.abs_params {
-                Some(p) => AbsParams::from_file(p)?,
-                None => AbsParams::default(),
-            })
-        },
-        sensors,
-        withhold: args
-            .withhold
-            .iter()
-            .map(|w| parse_withhold(w))
-            .collect::<Result<_>>()?,
-    };
-    let run = closed_loop::run(&params, &maneuver, &options, &dbc, &dbc_name)?;
-    rt_plant::sim::check_finite(&run.trace)?;
-    outln!("vehicle:  {}", params.name);
+    let vehicle = load_vehicle(args.vehicle.as_deref())?;
+    let network = load_dbc(args.dbc.as_deref())?;
+    let withhold: Vec<Withhold> = args
+        .withhold
+        .iter()
+        .map(|w| parse_withhold(w))
+        .collect::<Result<_>>()?;
+    let setup = ecu_setup(
+        network,
+        vehicle,
+        load_maneuver(args.maneuver.as_deref())?,
+        (!args.no_vdc)
+            .then(|| load_vdc(args.vdc_params.as_deref()))
+            .transpose()?,
+        (!args.no_abs)
+            .then(|| load_abs(args.abs_params.as_deref()))
+            .transpose()?,
+        load_sensors(args.sensors.as_deref())?,
+    )?;
+    let run = run_closed_loop(&setup, &withhold_script(&withhold)?)?;
+    let maneuver = &setup.maneuver;
+    outln!("vehicle:  {}", setup.vehicle.name);
     outln!("maneuver: {}", maneuver.name);
-    if let Some(a) = reference {
+    if let Some(a) = setup.reference_angle {
         outln!("FMVSS 126 reference angle A: {:.2} deg", a.to_degrees());
     }
     outln!(
-        "ECUs: VDC {}, ABS {}; withheld-frame windows: {}",
-        if options.vdc.is_some() { "on" } else { "off" },
-        if options.abs.is_some() { "on" } else { "off" },
-        options.withhold.len()
+        "ECUs: VDC {}, ABS {}; withheld-frame windows (gateway drops B2->B1): {}",
+        if setup.vdc.is_some() { "on" } else { "off" },
+        if setup.abs.is_some() { "on" } else { "off" },
+        withhold.len()
     );
     print_indicators("paper indicators:", &run);
-    let cycles = run.ecu.len();
-    let count = |f: &dyn Fn(&VdcOutput) -> bool| run.ecu.iter().filter(|s| f(&s.vdc)).count();
+    let o = &run.outcome;
     outln!(
-        "VDC: intervening {} of {cycles} cycles, degraded {}, peak request {:.1} bar",
-        count(&|o| o.intervention),
-        count(&|o| o.degraded),
-        run.ecu
+        "VDC: intervening {} of {} cycles, degraded {}, peak request {:.1} bar",
+        o.vdc_interventions(),
+        o.vdc_steps.len(),
+        o.vdc_degraded(),
+        o.vdc_steps
             .iter()
-            .flat_map(|s| s.vdc.brake_pa)
+            .flat_map(|s| s.out.brake_pa)
             .fold(0.0f64, f64::max)
             / 1e5
     );
     outln!(
-        "ABS: slip control in {} cycles",
-        run.ecu.iter().filter(|s| s.abs_active).count()
+        "ABS: slip control in {} of {} periods",
+        run.abs_active_periods(),
+        o.records.len()
     );
+    let trace = run.trace();
     if let SteerSpec::SineWithDwell { .. } = maneuver.steer
-        && let Some(a) = reference.or_else(|| fmvss::reference_angle(&params))
-        && let Some(r) = fmvss::evaluate(&run.trace, &maneuver, a)
+        && let Some(a) = setup
+            .reference_angle
+            .or_else(|| fmvss::reference_angle(&setup.vehicle))
+        && let Some(r) = fmvss::evaluate(&trace, maneuver, a)
     {
         outln!(
             "FMVSS 126: {:.2} A, r(1.00) {:.1} %, r(1.75) {:.1} %, y(1.07) {:.2} m: {}",
@@ -429,43 +287,28 @@ fn run_sim(args: SimArgs) -> Result<ExitCode> {
         );
     }
     if let SteerSpec::Path { gates, .. } = &maneuver.steer {
-        crate::plant_cmd::print_gates(&run.trace, gates);
+        crate::plant_cmd::print_gates(&trace, gates);
     }
     if let Some(path) = &args.out {
-        let file =
-            File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-        let mut w = BufWriter::new(file);
-        run.trace
-            .write_csv(&mut w)
-            .and_then(|()| w.flush())
+        let mut text = Vec::new();
+        trace
+            .write_csv(&mut text)
             .with_context(|| format!("cannot write {}", path.display()))?;
+        write_atomic(path, &text)?;
         outln!("trace written to {}", path.display());
     }
     if let Some(path) = &args.ecu_out {
-        let file =
-            File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-        let mut w = BufWriter::new(file);
-        writeln!(w, "{STEP_CSV_HEADER}")?;
-        let mut line = String::new();
-        for s in &run.ecu {
-            line.clear();
-            step_csv_line(s.t, &s.vdc, &mut line);
-            w.write_all(line.as_bytes())?;
-        }
-        w.flush()
-            .with_context(|| format!("cannot write {}", path.display()))?;
+        write_atomic(path, files::vdc_csv(&o.vdc_steps).as_bytes())?;
         outln!("VDC steps written to {}", path.display());
     }
     Ok(ExitCode::SUCCESS)
 }
 
 fn run_fmvss(args: FmvssArgs) -> Result<ExitCode> {
-    let params = load_vehicle(args.vehicle.as_deref())?;
+    let vehicle = load_vehicle(args.vehicle.as_deref())?;
     let vdc = load_vdc(args.vdc_params.as_deref())?;
-    let (dbc, dbc_name) = load_dbc(None)?;
-    let a = fmvss::reference_angle(&params)
-        .context("the slowly increasing steer never reached 0.3 g")?;
-    outln!("vehicle: {}", params.name);
+    outln!("vehicle: {}", vehicle.name);
+    let (a, runs) = fmvss126_series(&vehicle, &vdc, args.both_directions)?;
     outln!(
         "reference angle A = {:.2} deg (0.3 g in the slowly increasing steer at 80 km/h)",
         a.to_degrees()
@@ -480,44 +323,27 @@ fn run_fmvss(args: FmvssArgs) -> Result<ExitCode> {
         "r(1.75)",
         "y(1.07)"
     );
-    let directions: &[f64] = if args.both_directions {
-        &[1.0, -1.0]
-    } else {
-        &[1.0]
-    };
     let mut all_pass_with = true;
     let mut any_fail_without = false;
-    for factor in fmvss::amplitude_series(a) {
-        for &sign in directions {
-            let m = fmvss::sine_with_dwell(sign * factor * a.to_degrees());
-            for (tag, vdc) in [("no VDC", None), ("VDC", Some(vdc.clone()))] {
-                let with = vdc.is_some();
-                let options = ClosedLoopOptions {
-                    vdc,
-                    abs: Some(AbsParams::default()),
-                    ..ClosedLoopOptions::default()
-                };
-                let run = closed_loop::run(&params, &m, &options, &dbc, &dbc_name)?;
-                rt_plant::sim::check_finite(&run.trace)?;
-                let r =
-                    fmvss::evaluate(&run.trace, &m, a).context("not a sine-with-dwell trace")?;
-                if with {
-                    all_pass_with &= r.pass();
-                } else {
-                    any_fail_without |= !r.pass();
-                }
-                outln!(
-                    "{tag:<7} {:>6.2} {:>8.1} {:>10.2} {:>8.1}% {:>8.1}% {:>7.2}m  {}",
-                    sign * r.factor,
-                    sign * r.amplitude_deg,
-                    r.first_peak_deg_s,
-                    100.0 * r.ratio_1_00,
-                    100.0 * r.ratio_1_75,
-                    r.displacement_m,
-                    if r.pass() { "pass" } else { "FAIL" }
-                );
-            }
+    for run in &runs {
+        let r = &run.result;
+        let sign = run.factor.signum();
+        if run.vdc {
+            all_pass_with &= r.pass();
+        } else {
+            any_fail_without |= !r.pass();
         }
+        outln!(
+            "{:<7} {:>6.2} {:>8.1} {:>10.2} {:>8.1}% {:>8.1}% {:>7.2}m  {}",
+            if run.vdc { "VDC" } else { "no VDC" },
+            sign * r.factor,
+            sign * r.amplitude_deg,
+            r.first_peak_deg_s,
+            100.0 * r.ratio_1_00,
+            100.0 * r.ratio_1_75,
+            r.displacement_m,
+            if r.pass() { "pass" } else { "FAIL" }
+        );
     }
     outln!(
         "limits: r(1.00) <= 35 %, r(1.75) <= 20 %, y(1.07) >= 1.83 m from 5 A up; \

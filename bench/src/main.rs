@@ -1,21 +1,20 @@
-//! `bench`: the HIL bench controller command line. It is the only crate that knows
-//! about files, processes, terminals and reports; it wires the libraries together.
+//! `bench`: the HIL bench controller command line. It parses arguments, calls the rig
+//! library (`rig`) and the other libraries, and prints; loops, engines, formats and
+//! reports live in the libraries, where tests call them in-process.
 
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
-#[path = "campaign/mod.rs"]
 mod campaign_cmd;
 mod dbc_cmd;
 mod ecu_cmd;
 mod gateway_cmd;
-mod inputs;
 mod output;
 mod plant_cmd;
 mod rig_cmd;
-mod rt;
 mod run_cmd;
+mod signals;
 
 /// HIL bench controller for automotive CAN networks.
 #[derive(Parser)]
@@ -46,6 +45,15 @@ enum Command {
     /// A fault-injection campaign in virtual time (default: the paper's C1 campaign):
     /// Tables 1 and 2, loss maps, the faults the vehicle survives.
     Campaign(campaign_cmd::CampaignArgs),
+}
+
+/// Real-time setup of the calling thread (`rig::rt`), each refused step said once.
+fn realtime(priority: Option<i32>, cpu: Option<usize>) -> rig::rt::RtReport {
+    let report = rig::rt::setup(rig::rt::RtRequest { priority, cpu });
+    for what in &report.refused {
+        eprintln!("warning: {what}; running without it");
+    }
+    report
 }
 
 fn main() -> ExitCode {

@@ -11,8 +11,8 @@ use rt_plant::metrics;
 use rt_plant::sim;
 use rt_plant::vehicle::GRAVITY;
 
-use crate::inputs::{load_maneuver, load_vehicle};
 use crate::output::{self, outln};
+use rig::inputs::{load_maneuver, load_vehicle};
 
 /// Vehicle-model commands.
 #[derive(Subcommand)]

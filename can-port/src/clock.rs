@@ -18,6 +18,39 @@ pub trait Clock {
 
     /// Returns once `now() >= deadline` (at once when the deadline is past).
     fn sleep_until(&mut self, deadline: Duration);
+
+    /// Waits until `deadline`, or earlier when a port the clock watches may have input
+    /// (a clock that watches descriptors: [`crate::PollClock`]); says which watched
+    /// ports may be read. A clock that watches nothing sleeps to the deadline and
+    /// answers [`Ready::ALL`]: read every port. Event-driven loops (the gateway) are
+    /// written against this, so the same loop blocks on the sockets in wall time and
+    /// steps the simulated buses in virtual time.
+    fn wait_for_input(&mut self, deadline: Duration) -> Ready {
+        self.sleep_until(deadline);
+        Ready::ALL
+    }
+}
+
+/// Which of the ports a clock watches may have input after a
+/// [`Clock::wait_for_input`]: bit `i` for the `i`-th watched port.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Ready(u32);
+
+impl Ready {
+    /// Every port may have input (nothing is known).
+    pub const ALL: Ready = Ready(u32::MAX);
+    /// No port has input (the wait ran to its deadline).
+    pub const NONE: Ready = Ready(0);
+
+    /// From a bit mask (bit `i`: port `i`).
+    pub fn from_bits(bits: u32) -> Self {
+        Ready(bits)
+    }
+
+    /// Whether port `i` may have input (ports beyond 31 always may).
+    pub fn contains(self, i: usize) -> bool {
+        i >= 32 || self.0 & (1 << i) != 0
+    }
 }
 
 impl<C: Clock + ?Sized> Clock for Box<C> {
@@ -27,6 +60,9 @@ impl<C: Clock + ?Sized> Clock for Box<C> {
     fn sleep_until(&mut self, deadline: Duration) {
         (**self).sleep_until(deadline)
     }
+    fn wait_for_input(&mut self, deadline: Duration) -> Ready {
+        (**self).wait_for_input(deadline)
+    }
 }
 
 impl<C: Clock + ?Sized> Clock for &mut C {
@@ -35,6 +71,9 @@ impl<C: Clock + ?Sized> Clock for &mut C {
     }
     fn sleep_until(&mut self, deadline: Duration) {
         (**self).sleep_until(deadline)
+    }
+    fn wait_for_input(&mut self, deadline: Duration) -> Ready {
+        (**self).wait_for_input(deadline)
     }
 }
 
@@ -146,6 +185,17 @@ impl WallClock {
     /// The epoch, to hand to ports that timestamp in kernel time.
     pub fn epoch(&self) -> MonotonicEpoch {
         self.epoch
+    }
+
+    /// Sets the calling thread's timer slack to 1 ns: the default 50 us would be added
+    /// to every wait of a loop that sleeps to absolute deadlines (the plant loop, the
+    /// gateway). Linux only; elsewhere it does nothing.
+    pub fn set_fine_timer_slack() {
+        #[cfg(target_os = "linux")]
+        // SAFETY: PR_SET_TIMERSLACK takes a plain integer.
+        unsafe {
+            libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong);
+        }
     }
 }
 

@@ -12,6 +12,9 @@
 //! - [`Clock`]: [`WallClock`] (absolute `CLOCK_MONOTONIC` deadlines),
 //!   [`VirtualClock`] and [`SimClock`] (virtual time, the latter driving a [`SimBus`]).
 //!
+//! - Shared primitives of the rig: [`stats::Histogram`] (the one latency histogram) and
+//!   [`rng::SeededRng`] (the one seeded random generator).
+//!
 //! Time everywhere is a [`core::time::Duration`] since the run's start (the clock's
 //! epoch).
 
@@ -21,14 +24,20 @@ pub mod candump;
 pub mod clock;
 pub mod e2e;
 pub mod frame;
+#[cfg(target_os = "linux")]
+pub mod poll_clock;
 pub mod port;
+pub mod rng;
 pub mod sim;
 #[cfg(target_os = "linux")]
 pub mod socketcan_port;
+pub mod stats;
 pub mod timing;
 
-pub use clock::{Clock, MonotonicEpoch, SimClock, VirtualClock, WallClock};
+pub use clock::{Clock, MonotonicEpoch, Ready, SimClock, VirtualClock, WallClock};
 pub use frame::{CanFrame, FrameError, FrameKind};
+#[cfg(target_os = "linux")]
+pub use poll_clock::PollClock;
 pub use port::{
     BusEvent, CanPort, ControllerFlags, ErrorClasses, ErrorState, PortCounters, PortError,
     Received, SendError,

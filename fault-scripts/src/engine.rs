@@ -16,10 +16,10 @@ use std::time::Duration;
 use can_port::CanFrame;
 use can_port::frame::FD_LENGTHS;
 
-use crate::rng::FaultRng;
 use crate::script::*;
 use crate::signal::{raw_from_bits, raw_to_bits};
 use crate::time::format_duration;
+use can_port::rng::SeededRng;
 
 /// Most extra copies one `duplicate` fault makes.
 pub const MAX_COPIES: u8 = 4;
@@ -302,7 +302,7 @@ impl FaultSink for NullSink {
     fn record(&mut self, _record: &FaultRecord<'_>) {}
 }
 
-/// Frame counts since the engine started.
+/// Frame counts since the engine started, of one direction or of both.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Counters {
     /// Frames handed to [`Engine::process`].
@@ -321,6 +321,22 @@ pub struct Counters {
     pub injected: u64,
     /// Delayed frames lost because the queue was full (also counted in `dropped`).
     pub queue_overflow: u64,
+}
+
+impl Counters {
+    /// The sum of two sets of counts (both directions together).
+    pub fn plus(&self, o: &Counters) -> Counters {
+        Counters {
+            received: self.received + o.received,
+            forwarded: self.forwarded + o.forwarded,
+            dropped: self.dropped + o.dropped,
+            modified: self.modified + o.modified,
+            delayed: self.delayed + o.delayed,
+            duplicated: self.duplicated + o.duplicated,
+            injected: self.injected + o.injected,
+            queue_overflow: self.queue_overflow + o.queue_overflow,
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -350,7 +366,7 @@ impl Ord for Pending {
 
 struct FaultState {
     fault: Fault,
-    rng: FaultRng,
+    rng: SeededRng,
     /// Selected frames inside the window so far (for `every_nth`).
     seen: u64,
     /// Gilbert-Elliott: in the bad (burst) state.
@@ -388,7 +404,8 @@ pub struct Engine {
     queue: BinaryHeap<Reverse<Pending>>,
     queue_capacity: usize,
     seq: u64,
-    counters: Counters,
+    /// Per direction ([`Direction::index`]).
+    counters: [Counters; 2],
 }
 
 impl Engine {
@@ -414,7 +431,7 @@ impl Engine {
                 };
                 FaultState {
                     fault: f.clone(),
-                    rng: FaultRng::for_fault(seed, &f.name),
+                    rng: SeededRng::for_stream(seed, &f.name),
                     seen: 0,
                     in_burst: false,
                     held: None,
@@ -439,12 +456,18 @@ impl Engine {
             queue: BinaryHeap::with_capacity(queue_capacity),
             queue_capacity,
             seq: 0,
-            counters: Counters::default(),
+            counters: [Counters::default(); 2],
         }
     }
 
-    /// Counts so far.
+    /// Counts so far, both directions together.
     pub fn counters(&self) -> Counters {
+        self.counters[0].plus(&self.counters[1])
+    }
+
+    /// Counts so far per direction (index [`Direction::index`]: B1->B2, then B2->B1).
+    /// These are the one set of per-direction counters every report uses.
+    pub fn counters_by_direction(&self) -> [Counters; 2] {
         self.counters
     }
 
@@ -478,7 +501,8 @@ impl Engine {
         out: &mut Outputs,
     ) {
         out.clear();
-        self.counters.received += 1;
+        let d = direction.index();
+        self.counters[d].received += 1;
         let key = frame_key(frame);
 
         for &i in &self.with_condition {
@@ -554,7 +578,7 @@ impl Engine {
             };
             if lost {
                 record(Change::Dropped, None);
-                self.counters.dropped += 1;
+                self.counters[d].dropped += 1;
                 return;
             }
             let change = apply(
@@ -597,9 +621,9 @@ impl Engine {
         }
 
         if modified {
-            self.counters.modified += 1;
+            self.counters[d].modified += 1;
         }
-        self.counters.duplicated += u64::from(copies);
+        self.counters[d].duplicated += u64::from(copies);
         for k in 0..=u32::from(copies) {
             let at = now.saturating_add(delay).saturating_add(spacing * k);
             let emit = Emit {
@@ -609,7 +633,7 @@ impl Engine {
             };
             if at == now && !out.is_full() {
                 out.push(emit);
-                self.counters.forwarded += 1;
+                self.counters[d].forwarded += 1;
             } else {
                 self.schedule(emit, now, sink);
             }
@@ -617,9 +641,10 @@ impl Engine {
     }
 
     fn schedule<S: FaultSink>(&mut self, e: Emit, now: Duration, sink: &mut S) {
+        let d = e.direction.index();
         if self.queue.len() >= self.queue_capacity {
-            self.counters.queue_overflow += 1;
-            self.counters.dropped += 1;
+            self.counters[d].queue_overflow += 1;
+            self.counters[d].dropped += 1;
             sink.record(&FaultRecord {
                 time: now,
                 fault_index: usize::MAX,
@@ -633,7 +658,7 @@ impl Engine {
             return;
         }
         self.seq += 1;
-        self.counters.delayed += 1;
+        self.counters[d].delayed += 1;
         self.queue.push(Reverse(Pending {
             at: e.at,
             seq: self.seq,
@@ -660,7 +685,7 @@ impl Engine {
                 direction: p.direction,
                 at: p.at,
             });
-            self.counters.forwarded += 1;
+            self.counters[p.direction.index()].forwarded += 1;
         }
         for n in 0..self.injectors.len() {
             let i = self.injectors[n];
@@ -703,7 +728,7 @@ impl Engine {
                             direction: d,
                             at: t,
                         });
-                        self.counters.injected += 1;
+                        self.counters[d.index()].injected += 1;
                         sink.record(&FaultRecord {
                             time: t,
                             fault_index: i,
@@ -754,7 +779,7 @@ fn observe(f: &mut FaultState, frame: &CanFrame) {
 }
 
 fn sample_jitter(
-    rng: &mut FaultRng,
+    rng: &mut SeededRng,
     jitter: Duration,
     distribution: JitterDistribution,
 ) -> Duration {
@@ -773,7 +798,7 @@ fn sample_jitter(
 /// Applies a frame-changing action in place; `None` when nothing changed.
 fn apply(
     action: &Action,
-    rng: &mut FaultRng,
+    rng: &mut SeededRng,
     held: &mut Option<u64>,
     skipped: &mut u64,
     work: &mut CanFrame,

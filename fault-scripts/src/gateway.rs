@@ -21,17 +21,39 @@
 //! frame sent by another node on the same branch within the window is not forwarded
 //! either; set `hop_guard` to `None` where that matters and loopback is known off.
 //!
+//! # When script time starts
+//!
+//! Script time zero is port time zero ([`Gateway::new`]), or, with
+//! [`Gateway::starting_on`], the receive timestamp of the first frame matching a
+//! trigger on either branch. Until then the gateway forwards everything untouched (the
+//! routing table and hop guard apply, no fault does: counted in
+//! [`GatewayStats::before_start`]); the trigger frame itself is the first frame the
+//! script sees, at script time zero. Steps take port time; the engine sees script time.
+//!
+//! # Running
+//!
+//! [`Gateway::step`] is one pass; the closed loop of the rig calls it once per plant
+//! period. [`Gateway::run`] is the gateway's own loop, event-driven: after each step it
+//! waits with [`Clock::wait_for_input`] until a port may have input, the engine's next
+//! delayed or injected frame is due, or [`RunOptions::max_sleep`] has passed, and on the
+//! next step reads only the ports the wait reported readable. On a
+//! [`can_port::PollClock`] that is a `ppoll(2)` on the sockets; on a simulated bus's
+//! clock the same loop steps the buses in virtual time.
+//!
 //! # Latency accounting
 //!
 //! For a frame forwarded at once, the forwarding latency is send time minus receive
 //! timestamp; for delayed and injected frames the lateness is send time minus the time
 //! the engine scheduled. The send time is the `now` of the step (one clock reading
 //! per step), so in wall time the accounting resolves to the step's own run time.
+//! Both are [`Histogram`]s (3 % resolution).
 
 use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use can_port::{CanFrame, CanPort, Clock, PortError, Received, SendError};
+use can_port::stats::Histogram;
+use can_port::{CanFrame, CanPort, Clock, PortError, Ready, Received, SendError};
 
 use crate::engine::{Emit, Engine, FaultSink, Outputs};
 use crate::script::{Direction, IdMatch, frame_key};
@@ -46,7 +68,8 @@ pub enum Branch {
 }
 
 impl Branch {
-    fn index(self) -> usize {
+    /// The index of per-branch arrays: 0 for B1, 1 for B2.
+    pub fn index(self) -> usize {
         match self {
             Branch::B1 => 0,
             Branch::B2 => 1,
@@ -145,83 +168,8 @@ impl Default for GatewayConfig {
     }
 }
 
-/// Number of log2 buckets of a [`LatencyStats`] histogram.
-pub const LATENCY_BUCKETS: usize = 32;
-
-/// Latency distribution: count, sum, extremes and a log2 histogram in microseconds
-/// (bucket 0: below 1 us; bucket k: [2^(k-1), 2^k) us).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct LatencyStats {
-    /// Samples.
-    pub count: u64,
-    /// Sum of samples.
-    pub total: Duration,
-    /// Smallest sample (zero when there is none).
-    pub min: Duration,
-    /// Largest sample.
-    pub max: Duration,
-    /// Log2 histogram in microseconds.
-    pub histogram: [u64; LATENCY_BUCKETS],
-}
-
-impl Default for LatencyStats {
-    fn default() -> Self {
-        LatencyStats {
-            count: 0,
-            total: Duration::ZERO,
-            min: Duration::ZERO,
-            max: Duration::ZERO,
-            histogram: [0; LATENCY_BUCKETS],
-        }
-    }
-}
-
-impl LatencyStats {
-    /// Adds one sample.
-    pub fn add(&mut self, d: Duration) {
-        self.min = if self.count == 0 { d } else { self.min.min(d) };
-        self.max = self.max.max(d);
-        self.count += 1;
-        self.total = self.total.saturating_add(d);
-        let us = d.as_micros();
-        let bucket = if us == 0 {
-            0
-        } else {
-            (128 - us.leading_zeros()) as usize
-        };
-        self.histogram[bucket.min(LATENCY_BUCKETS - 1)] += 1;
-    }
-
-    /// Mean sample (zero when there is none).
-    pub fn mean(&self) -> Duration {
-        if self.count == 0 {
-            Duration::ZERO
-        } else {
-            let ns = self.total.as_nanos() / u128::from(self.count);
-            Duration::from_nanos(u64::try_from(ns).unwrap_or(u64::MAX))
-        }
-    }
-
-    /// An upper bound of the `q` quantile (0..=1) from the histogram.
-    pub fn quantile_upper_bound(&self, q: f64) -> Duration {
-        if self.count == 0 {
-            return Duration::ZERO;
-        }
-        let target = (q.clamp(0.0, 1.0) * self.count as f64).ceil().max(1.0) as u64;
-        let mut seen = 0;
-        for (k, &n) in self.histogram.iter().enumerate() {
-            seen += n;
-            if seen >= target {
-                let bound = Duration::from_micros(1u64 << k.min(62));
-                return bound.min(self.max);
-            }
-        }
-        self.max
-    }
-}
-
-/// What the gateway did, beyond the engine's [`crate::Counters`].
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+/// What the gateway did, beyond the engine's per-direction [`crate::Counters`].
+#[derive(Debug, Clone, Default)]
 pub struct GatewayStats {
     /// Frames received, per branch (B1, B2).
     pub received: [u64; 2],
@@ -239,10 +187,13 @@ pub struct GatewayStats {
     pub send_refused: u64,
     /// Bus events (error frames) seen, per branch.
     pub bus_events: [u64; 2],
-    /// Receive timestamp to send time of frames forwarded at once.
-    pub forwarding: LatencyStats,
-    /// Scheduled time to send time of delayed and injected frames.
-    pub lateness: LatencyStats,
+    /// Frames forwarded untouched before script time started, per direction
+    /// ([`Direction::index`]).
+    pub before_start: [u64; 2],
+    /// Receive timestamp to send time of frames forwarded at once [ns].
+    pub forwarding: Histogram,
+    /// Scheduled time to send time of delayed and injected frames [ns].
+    pub lateness: Histogram,
 }
 
 /// A port failed; the gateway cannot go on.
@@ -304,6 +255,49 @@ impl EchoGuard {
     }
 }
 
+/// Where script time zero is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Start {
+    /// Forwarding untouched until a frame matching this arrives.
+    Waiting(IdMatch),
+    /// Script time zero is this port time.
+    At(Duration),
+}
+
+/// How [`Gateway::run`] waits and when it ends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RunOptions {
+    /// End at this script time (`None`: until stopped or a port fails). Before the
+    /// start trigger has come, script time has not begun and the run does not end.
+    pub until: Option<Duration>,
+    /// Longest wait between steps: with an event-driven clock the bound on noticing a
+    /// stop request on a silent bus; with a clock that watches nothing, the polling
+    /// period; zero spins.
+    pub max_sleep: Duration,
+    /// Longest wait while frames wait in a backlog for room in a transmit queue (the
+    /// socket does not say when room comes back).
+    pub backlog_retry: Duration,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        RunOptions {
+            until: None,
+            max_sleep: Duration::from_millis(20),
+            backlog_retry: Duration::from_micros(200),
+        }
+    }
+}
+
+/// How [`Gateway::run`] ended, when no port failed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RunEnd {
+    /// [`RunOptions::until`] was reached.
+    Elapsed,
+    /// The stop flag was set.
+    Stopped,
+}
+
 /// The gateway between B1 and B2.
 pub struct Gateway<P1: CanPort, P2: CanPort> {
     b1: P1,
@@ -314,10 +308,12 @@ pub struct Gateway<P1: CanPort, P2: CanPort> {
     guards: [EchoGuard; 2],
     backlog: [VecDeque<Outgoing>; 2],
     out: Outputs,
+    start: Start,
 }
 
 impl<P1: CanPort, P2: CanPort> Gateway<P1, P2> {
-    /// A gateway forwarding between `b1` and `b2` through `engine`.
+    /// A gateway forwarding between `b1` and `b2` through `engine`; script time is port
+    /// time.
     pub fn new(b1: P1, b2: P2, engine: Engine, config: GatewayConfig) -> Self {
         let backlog = config.backlog;
         Gateway {
@@ -332,6 +328,22 @@ impl<P1: CanPort, P2: CanPort> Gateway<P1, P2> {
                 VecDeque::with_capacity(backlog),
             ],
             out: Outputs::new(),
+            start: Start::At(Duration::ZERO),
+        }
+    }
+
+    /// Script time starts at the receive timestamp of the first frame matching
+    /// `trigger` (on either branch); until then frames are forwarded untouched.
+    pub fn starting_on(mut self, trigger: IdMatch) -> Self {
+        self.start = Start::Waiting(trigger);
+        self
+    }
+
+    /// The port time of script time zero; `None` while the trigger has not come.
+    pub fn script_zero(&self) -> Option<Duration> {
+        match self.start {
+            Start::At(at) => Some(at),
+            Start::Waiting(_) => None,
         }
     }
 
@@ -355,10 +367,11 @@ impl<P1: CanPort, P2: CanPort> Gateway<P1, P2> {
         (self.b1, self.b2, self.engine)
     }
 
-    /// When the engine next has a delayed or injected frame due (frames that arrive
-    /// and a backlog to retry are handled at the next poll).
+    /// When the engine next has a delayed or injected frame due, in port time (frames
+    /// that arrive and a backlog to retry are handled at the next step).
     pub fn next_wakeup(&self) -> Option<Duration> {
-        self.engine.next_deadline()
+        let zero = self.script_zero()?;
+        self.engine.next_deadline().map(|d| d.saturating_add(zero))
     }
 
     /// Frames waiting for room in a port's transmit queue (B1, B2).
@@ -366,17 +379,30 @@ impl<P1: CanPort, P2: CanPort> Gateway<P1, P2> {
         [self.backlog[0].len(), self.backlog[1].len()]
     }
 
-    /// One pass: retries the backlog, forwards every waiting frame, sends what is due.
-    /// Returns how many frames were received.
+    /// One pass at port time `now`: retries the backlog, forwards every waiting frame,
+    /// sends what is due. Returns how many frames and events were received.
     pub fn step<S: FaultSink>(
         &mut self,
         now: Duration,
+        sink: &mut S,
+    ) -> Result<usize, GatewayError> {
+        self.step_ready(now, Ready::ALL, sink)
+    }
+
+    /// [`step`](Self::step) reading only the ports `ready` names (bit 0: B1, bit 1: B2).
+    fn step_ready<S: FaultSink>(
+        &mut self,
+        now: Duration,
+        ready: Ready,
         sink: &mut S,
     ) -> Result<usize, GatewayError> {
         self.flush_backlog(Branch::B1, now)?;
         self.flush_backlog(Branch::B2, now)?;
         let mut received = 0;
         for branch in [Branch::B1, Branch::B2] {
+            if !ready.contains(branch.index()) {
+                continue;
+            }
             for _ in 0..self.config.max_receive_per_step {
                 let item = match branch {
                     Branch::B1 => self.b1.try_recv(),
@@ -393,14 +419,18 @@ impl<P1: CanPort, P2: CanPort> Gateway<P1, P2> {
                 }
             }
         }
-        loop {
-            let more = self.engine.poll(now, sink, &mut self.out);
-            for i in 0..self.out.len() {
-                let e = self.out.as_slice()[i];
-                self.send(e.direction.destination(), e.frame, e.at, true, now)?;
-            }
-            if !more {
-                break;
+        if let Start::At(zero) = self.start {
+            let script_now = now.saturating_sub(zero);
+            loop {
+                let more = self.engine.poll(script_now, sink, &mut self.out);
+                for i in 0..self.out.len() {
+                    let e = self.out.as_slice()[i];
+                    let at = e.at.saturating_add(zero);
+                    self.send(e.direction.destination(), e.frame, at, true, now)?;
+                }
+                if !more {
+                    break;
+                }
             }
         }
         Ok(received)
@@ -422,21 +452,35 @@ impl<P1: CanPort, P2: CanPort> Gateway<P1, P2> {
             return Ok(());
         }
         let direction = branch.outbound();
-        if !self.config.routes.route(direction).passes(frame_key(frame)) {
+        let key = frame_key(frame);
+        if !self.config.routes.route(direction).passes(key) {
             self.stats.not_routed += 1;
             return Ok(());
         }
-        self.engine
-            .process(frame, direction, timestamp, sink, &mut self.out);
-        let count = self.out.len();
-        for i in 0..count {
+        let zero = match self.start {
+            Start::At(zero) => zero,
+            Start::Waiting(trigger) if trigger.matches(key) => {
+                self.start = Start::At(timestamp);
+                timestamp
+            }
+            Start::Waiting(_) => {
+                self.stats.before_start[direction.index()] += 1;
+                return self.send(direction.destination(), *frame, timestamp, false, now);
+            }
+        };
+        self.engine.process(
+            frame,
+            direction,
+            timestamp.saturating_sub(zero),
+            sink,
+            &mut self.out,
+        );
+        for i in 0..self.out.len() {
             let Emit {
-                frame,
-                direction,
-                at,
+                frame, direction, ..
             } = self.out.as_slice()[i];
             // Frames due later went to the engine's queue; these are due at `timestamp`.
-            self.send(direction.destination(), frame, at, false, now)?;
+            self.send(direction.destination(), frame, timestamp, false, now)?;
         }
         Ok(())
     }
@@ -454,17 +498,8 @@ impl<P1: CanPort, P2: CanPort> Gateway<P1, P2> {
             since,
             scheduled,
         };
-        let backlog = &mut self.backlog[to.index()];
-        if !backlog.is_empty() {
-            // Keep the order: nothing overtakes frames already waiting.
-            if backlog.len() < self.config.backlog {
-                backlog.push_back(item);
-            } else {
-                self.stats.backlog_dropped += 1;
-            }
-            return Ok(());
-        }
-        if !self.try_send(to, item, now)? {
+        // Keep the order: nothing overtakes frames already waiting.
+        if !self.backlog[to.index()].is_empty() || !self.try_send(to, item, now)? {
             let backlog = &mut self.backlog[to.index()];
             if backlog.len() < self.config.backlog {
                 backlog.push_back(item);
@@ -494,9 +529,9 @@ impl<P1: CanPort, P2: CanPort> Gateway<P1, P2> {
                 }
                 let waited = now.saturating_sub(item.since);
                 if item.scheduled {
-                    self.stats.lateness.add(waited);
+                    self.stats.lateness.record_duration(waited);
                 } else {
-                    self.stats.forwarding.add(waited);
+                    self.stats.forwarding.record_duration(waited);
                 }
                 Ok(true)
             }
@@ -525,30 +560,42 @@ impl<P1: CanPort, P2: CanPort> Gateway<P1, P2> {
         Ok(())
     }
 
-    /// Steps until `clock` reaches `until`: after each step it sleeps to the earlier of
-    /// `now + poll_period` and the engine's next deadline. On a wall clock the ports are
-    /// polled every `poll_period`; on a simulated bus's clock the same loop advances the
-    /// bus in virtual time.
+    /// The gateway's own loop: steps until `options.until` (script time), `stop` or a
+    /// port failure. After each step it waits with [`Clock::wait_for_input`] until a
+    /// port may have input, the engine's next frame is due, the end, or
+    /// [`RunOptions::max_sleep`] (with a backlog: [`RunOptions::backlog_retry`]); the
+    /// next step reads only the ports the wait reported readable. The clock must watch
+    /// B1 then B2 (bits 0 and 1 of its [`Ready`]) if it watches anything.
     pub fn run<C: Clock, S: FaultSink>(
         &mut self,
         clock: &mut C,
-        until: Duration,
-        poll_period: Duration,
+        options: &RunOptions,
+        stop: &AtomicBool,
         sink: &mut S,
-    ) -> Result<(), GatewayError> {
-        let poll_period = poll_period.max(Duration::from_nanos(1));
+    ) -> Result<RunEnd, GatewayError> {
+        let mut ready = Ready::ALL;
         loop {
+            if stop.load(Ordering::Relaxed) {
+                return Ok(RunEnd::Stopped);
+            }
             let now = clock.now();
-            if now >= until {
-                return Ok(());
+            let end = self
+                .script_zero()
+                .zip(options.until)
+                .map(|(zero, until)| zero.saturating_add(until));
+            if end.is_some_and(|end| now >= end) {
+                return Ok(RunEnd::Elapsed);
             }
-            self.step(now, sink)?;
-            let mut wake = now.saturating_add(poll_period);
-            if let Some(deadline) = self.next_wakeup() {
-                wake = wake.min(deadline);
+            self.step_ready(now, ready, sink)?;
+            let mut sleep = options.max_sleep;
+            if self.backlog.iter().any(|b| !b.is_empty()) {
+                sleep = sleep.min(options.backlog_retry);
             }
-            let wake = wake.max(now + Duration::from_nanos(1)).min(until);
-            clock.sleep_until(wake);
+            let mut wake = now.saturating_add(sleep);
+            for t in [self.next_wakeup(), end].into_iter().flatten() {
+                wake = wake.min(t);
+            }
+            ready = clock.wait_for_input(wake);
         }
     }
 }

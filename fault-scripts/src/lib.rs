@@ -108,8 +108,8 @@
 pub mod e2e;
 pub mod engine;
 pub mod gateway;
+pub mod log;
 pub mod parse;
-pub mod rng;
 pub mod script;
 pub mod signal;
 pub mod time;
@@ -119,7 +119,8 @@ pub use engine::{
     Outputs,
 };
 pub use gateway::{
-    Branch, Gateway, GatewayConfig, GatewayError, GatewayStats, LatencyStats, Route, RoutingTable,
+    Branch, Gateway, GatewayConfig, GatewayError, GatewayStats, Route, RoutingTable, RunEnd,
+    RunOptions,
 };
-pub use parse::{LANGUAGE_VERSION, ScriptError, parse};
+pub use parse::{LANGUAGE_VERSION, ScriptBuilder, ScriptError, Setting, parse};
 pub use script::{Action, Direction, Directions, Fault, IdMatch, Script, Trigger, Window};

@@ -28,6 +28,17 @@ impl Direction {
         }
     }
 
+    /// Both directions, in the order of per-direction arrays (index 0: B1->B2).
+    pub const ALL: [Direction; 2] = [Direction::B1ToB2, Direction::B2ToB1];
+
+    /// The index of per-direction arrays: 0 for B1->B2, 1 for B2->B1.
+    pub fn index(self) -> usize {
+        match self {
+            Direction::B1ToB2 => 0,
+            Direction::B2ToB1 => 1,
+        }
+    }
+
     /// The other direction.
     pub fn reverse(self) -> Self {
         match self {
@@ -72,8 +83,9 @@ impl Directions {
     }
 }
 
-/// Flag bit marking an extended id in a frame key (the DBC convention).
-pub const EXTENDED_KEY_FLAG: u32 = 0x8000_0000;
+/// Flag bit marking an extended id in a frame key: the DBC file format's bit 31, so
+/// a key compares directly with a DBC message id.
+pub const EXTENDED_KEY_FLAG: u32 = dbc::MessageId::EXTENDED_FLAG;
 
 /// A frame's id as one number: the raw id, with bit 31 set for extended ids.
 #[inline]
@@ -542,6 +554,15 @@ pub struct Script {
 }
 
 impl Script {
+    /// A script with no faults: the gateway passes everything through.
+    pub fn empty() -> Self {
+        Script {
+            version: 1,
+            seed: 0,
+            faults: Vec::new(),
+        }
+    }
+
     /// The fault with this name.
     pub fn fault(&self, name: &str) -> Option<&Fault> {
         self.faults.iter().find(|f| f.name == name)

@@ -2,13 +2,16 @@
 
 mod common;
 
+use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use can_port::{
     CanFrame, CanPort, Clock, NodeOptions, Received, SimBus, SimConfig, SimPort, VirtualClock,
 };
 use common::*;
-use fault_scripts::{Engine, Gateway, GatewayConfig, IdMatch, Route, RoutingTable, Script};
+use fault_scripts::{
+    Engine, Gateway, GatewayConfig, IdMatch, Route, RoutingTable, RunEnd, RunOptions, Script,
+};
 
 /// Two 500 kbit/s branches: B1 with the VDC, B2 with the sensors; the gateway on both.
 /// As a [`Clock`], it advances both buses and makes the sensors and the VDC send on
@@ -107,9 +110,15 @@ fn run_rig(
     let (mut rig, gw1, gw2) = Rig::new(gw_b2);
     let mut gateway = Gateway::new(gw1, gw2, Engine::new(script), config);
     let mut sink = Lines::default();
-    gateway
-        .run(&mut rig, until, Duration::from_micros(100), &mut sink)
+    let options = RunOptions {
+        until: Some(until),
+        max_sleep: Duration::from_micros(100),
+        ..RunOptions::default()
+    };
+    let end = gateway
+        .run(&mut rig, &options, &AtomicBool::new(false), &mut sink)
         .unwrap();
+    assert_eq!(end, RunEnd::Elapsed);
     (rig, gateway)
 }
 
@@ -144,11 +153,11 @@ fn c1_cut_through_the_gateway_hides_yaw_and_steer_from_the_vdc() {
     // Every VDC status frame crossed the other way.
     assert_eq!(rig.sensor_rx.len(), 99);
     let st = gw.stats();
-    assert_eq!(st.forwarding.count, st.sent[0] + st.sent[1]);
+    assert_eq!(st.forwarding.count(), st.sent[0] + st.sent[1]);
     assert!(
-        st.forwarding.max <= Duration::from_micros(100),
+        st.forwarding.max() <= 100_000,
         "polling every 100 us: {:?}",
-        st.forwarding.max
+        st.forwarding.max()
     );
     assert_eq!(st.echoes_suppressed, 0);
 }
@@ -232,7 +241,7 @@ fn a_delay_fault_shows_on_the_far_branch() {
             "lag {lag:?}"
         );
     }
-    assert!(gw.stats().lateness.count >= yrs.len() as u64);
+    assert!(gw.stats().lateness.count() >= yrs.len() as u64);
 }
 
 #[test]
@@ -253,4 +262,151 @@ fn virtual_time_runs_are_deterministic() {
     assert!(!a.vdc_rx.is_empty());
     assert_eq!(a.vdc_rx, b.vdc_rx);
     assert_eq!(a.sensor_rx, b.sensor_rx);
+}
+
+/// A rig run through `Gateway::run` with a start trigger; a stop flag set when the
+/// clock passes `stop_at`. Returns the rig, the gateway, the fault records and the end.
+fn run_started_on(
+    script: &Script,
+    trigger: IdMatch,
+    until: Duration,
+    stop_at: Duration,
+) -> (
+    Rig,
+    Gateway<SimPort, SimPort>,
+    Vec<fault_scripts::FaultEvent>,
+    RunEnd,
+) {
+    /// The rig's clock, which also raises the stop flag at a time.
+    struct Stopping<'a> {
+        rig: Rig,
+        at: Duration,
+        stop: &'a AtomicBool,
+    }
+    impl Clock for Stopping<'_> {
+        fn now(&self) -> Duration {
+            self.rig.now()
+        }
+        fn sleep_until(&mut self, deadline: Duration) {
+            self.rig.sleep_until(deadline);
+            if self.rig.now() >= self.at {
+                self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+            }
+        }
+    }
+    let (rig, gw1, gw2) = Rig::new(NodeOptions::default());
+    let stop = AtomicBool::new(false);
+    let mut clock = Stopping {
+        rig,
+        at: stop_at,
+        stop: &stop,
+    };
+    let mut gateway =
+        Gateway::new(gw1, gw2, Engine::new(script), GatewayConfig::default()).starting_on(trigger);
+    let mut events = Vec::new();
+    let mut sink = |r: &fault_scripts::FaultRecord<'_>| events.push(r.event());
+    let options = RunOptions {
+        until: Some(until),
+        max_sleep: Duration::from_micros(100),
+        ..RunOptions::default()
+    };
+    let end = gateway.run(&mut clock, &options, &stop, &mut sink).unwrap();
+    (clock.rig, gateway, events, end)
+}
+
+const CUT_130: &str = "version = 1\n[[fault]]\nname = \"c1\"\ndirection = \"B2->B1\"\n\
+    messages = [0x130]\naction = \"drop\"\nstart = 0.05\nduration = 0.03\n";
+
+#[test]
+fn script_time_starts_at_the_trigger_frames_arrival() {
+    // The VDC's first 0x221 is queued at 20 ms: script time zero is its receive time.
+    let (rig, gw, events, end) =
+        run_started_on(&script(CUT_130), IdMatch::exact(0x221), ms(150), ms(10_000));
+    assert_eq!(end, RunEnd::Elapsed);
+    let zero = gw.script_zero().expect("the trigger came");
+    assert!(zero > ms(20) && zero < ms(21), "{zero:?}");
+    // Script [50, 80) ms is port [zero + 50, zero + 80): the 0x130 frames queued at
+    // 70, 80 and 90 ms (arriving just after) lie in it; nothing else does.
+    assert_eq!(events.len(), 3, "{events:?}");
+    for e in &events {
+        assert!(e.time >= ms(50) && e.time < ms(80), "{:?}", e.time);
+        assert_eq!(e.before.raw_id(), 0x130);
+    }
+    let dropped_queue_times: Vec<Duration> = rig
+        .sensor_tx
+        .iter()
+        .filter(|(_, f)| f.raw_id() == 0x130)
+        .filter(|(_, f)| !rig.vdc_rx.iter().any(|(_, g)| g == f))
+        .map(|(t, _)| *t)
+        // The last ones may still be on the wire at the end.
+        .filter(|t| *t < zero + ms(140))
+        .collect();
+    assert_eq!(dropped_queue_times, [ms(70), ms(80), ms(90)]);
+    // The sensor frames at 10 ms crossed untouched before the start; the trigger
+    // frame itself is the script's first frame.
+    assert_eq!(gw.stats().before_start, [0, 2]);
+    let counters = gw.engine().counters_by_direction();
+    assert_eq!(counters[1].dropped, 3);
+    assert_eq!(counters[0].received, gw.stats().received[0]);
+    assert_eq!(
+        counters[1].received + gw.stats().before_start[1],
+        gw.stats().received[1]
+    );
+}
+
+#[test]
+fn a_trigger_that_never_comes_forwards_everything_untouched() {
+    // Without a start, script time never begins and `until` never comes: the run
+    // ends by the stop flag, with every frame through although 50..80 ms is "in" the cut.
+    let (rig, gw, events, end) =
+        run_started_on(&script(CUT_130), IdMatch::exact(0x7FF), ms(10), ms(150));
+    assert_eq!(end, RunEnd::Stopped);
+    assert_eq!(gw.script_zero(), None);
+    assert!(events.is_empty());
+    let sent = rig.sensor_tx.iter().filter(|(t, _)| *t < ms(149)).count();
+    assert!(sent >= 28, "{sent}");
+    assert_eq!(rig.vdc_rx.len(), sent);
+    assert_eq!(gw.engine().counters().received, 0);
+    assert_eq!(
+        gw.stats().before_start[1],
+        gw.stats().sent[0],
+        "before the start every frame is forwarded untouched"
+    );
+}
+
+#[test]
+fn per_direction_counters_count_frames_not_records() {
+    // Two faults modify each 0x0C2 frame, one each 0x130 frame, and a drop takes two
+    // 0x130 frames that an earlier fault had already modified: the engine counts
+    // frames modified and sent, so those two are dropped, not modified.
+    let s = script(
+        "version = 1\n\
+         [[fault]]\nname = \"x\"\nmessages = [0x0C2]\naction = \"bytes\"\nop = \"xor\"\nvalue = 0xFF\n\
+         [[fault]]\nname = \"y\"\nmessages = [0x0C2]\naction = \"bytes\"\nop = \"or\"\nbyte = 1\nvalue = 0x01\n\
+         [[fault]]\nname = \"z\"\nmessages = [0x130]\naction = \"bytes\"\nop = \"xor\"\nvalue = 0x0F\n\
+         [[fault]]\nname = \"d\"\nmessages = [0x130]\naction = \"drop\"\nstart = 0.025\nduration = 0.02\n",
+    );
+    let (rig, gw) = run_rig(
+        &s,
+        GatewayConfig::default(),
+        NodeOptions::default(),
+        ms(105),
+    );
+    let c = gw.engine().counters_by_direction()[1];
+    // Sensor frames at 10..=100 ms: ten of each id; 0x130 at 30 and 40 ms dropped.
+    assert_eq!(c.received, 20);
+    assert_eq!(c.dropped, 2);
+    assert_eq!(c.modified, 10 + 8);
+    assert_eq!(gw.engine().counters_by_direction()[0].modified, 0);
+    let sas: Vec<&CanFrame> = rig
+        .vdc_rx
+        .iter()
+        .map(|(_, f)| f)
+        .filter(|f| f.raw_id() == 0x0C2)
+        .collect();
+    assert_eq!(sas.len(), 10);
+    for (n, f) in sas.iter().enumerate() {
+        let c = n as u8;
+        assert_eq!(f.data()[..2], [c ^ 0xFF, 0xC2 | 0x01]);
+    }
 }

@@ -2,11 +2,21 @@
 //! with the `vcan-tests` feature; `bash deploy/vcan-vm/run-tests` runs it inside the
 //! qemu VM (the development kernel has no CAN). Fails, never skips, without vcan.
 
+use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use can_port::socketcan_port::{SocketCanConfig, SocketCanPort};
 use can_port::{CanFrame, CanPort, Clock, Received, WallClock};
-use fault_scripts::{Engine, FaultRecord, Gateway, GatewayConfig, parse};
+use fault_scripts::{Engine, FaultRecord, Gateway, GatewayConfig, RunEnd, RunOptions, parse};
+
+/// Runs to `until` polling every `poll`.
+fn options(until: Duration, poll: Duration) -> RunOptions {
+    RunOptions {
+        until: Some(until),
+        max_sleep: poll,
+        ..RunOptions::default()
+    }
+}
 
 fn open(interface: &str, clock: &WallClock, config: &SocketCanConfig) -> SocketCanPort {
     SocketCanPort::open(interface, config, clock.epoch()).unwrap_or_else(|e| {
@@ -114,14 +124,15 @@ fn a_cut_window_on_vcan_drops_exactly_the_frames_received_inside_it() {
     let mut gateway = Gateway::new(b1, b2, Engine::new(&script), GatewayConfig::default());
     let mut decided = Vec::new();
     let mut sink = |r: &FaultRecord<'_>| decided.push((r.time, r.before));
-    gateway
+    let end = gateway
         .run(
             &mut rig,
-            Duration::from_millis(500),
-            Duration::from_micros(200),
+            &options(Duration::from_millis(500), Duration::from_micros(200)),
+            &AtomicBool::new(false),
             &mut sink,
         )
         .unwrap();
+    assert_eq!(end, RunEnd::Elapsed);
 
     // The engine decides on the kernel receive timestamp: every drop lies in the window.
     assert!(!decided.is_empty());
@@ -177,11 +188,8 @@ fn a_cut_window_on_vcan_drops_exactly_the_frames_received_inside_it() {
     );
     let st = gateway.stats();
     println!(
-        "vcan gateway forwarding latency: mean {:?}, p99 <= {:?}, max {:?} over {} frames",
-        st.forwarding.mean(),
-        st.forwarding.quantile_upper_bound(0.99),
-        st.forwarding.max,
-        st.forwarding.count
+        "vcan gateway forwarding latency: {}",
+        st.forwarding.summary_us()
     );
     assert_eq!(
         st.echoes_suppressed, 0,
@@ -205,12 +213,12 @@ fn with_own_message_reception_on_the_hop_guard_stops_the_echo() {
     gateway
         .run(
             &mut rig,
-            Duration::from_millis(300),
-            Duration::from_micros(200),
+            &options(Duration::from_millis(300), Duration::from_micros(200)),
+            &AtomicBool::new(false),
             &mut fault_scripts::NullSink,
         )
         .unwrap();
-    let st = *gateway.stats();
+    let st = gateway.stats().clone();
     assert!(
         st.sent[1] >= 40,
         "VDC frames forwarded to B2: {}",

@@ -1,12 +1,17 @@
 //! The rig as the in-process tests build it: its DBC, the checksum recomputed
-//! independently, the closed loop on the rig DBC, the plant loop on a simulated bus,
+//! independently, closed-loop runs of the rig library (the one loop of plant, gateway
+//! and VDC on the simulated buses) with chosen ECUs, the plant loop on a simulated bus,
 //! and the paper's four indicators printed and compared.
 
 use std::time::Duration;
 
 use can_port::{SimBus, SimConfig};
-use rt_plant::ecu::closed_loop::{self, ClosedLoopOptions, ClosedLoopRun};
+use rig::ecu::{ecu_setup, run_closed_loop};
+use rig::{SimRun, Withhold, withhold_script};
+use rt_plant::ecu::sensors::SensorParams;
+use rt_plant::ecu::vdc::VdcOutput;
 use rt_plant::ecu::wire::rig_dbc;
+use rt_plant::ecu::{AbsParams, VdcParams};
 use rt_plant::metrics::PaperIndicators;
 use rt_plant::plant_loop::{DEFAULT_MAP_TOML, LoopConfig, OverrunPolicy, PlantLoop, map};
 use rt_plant::{Maneuver, VehicleParams};
@@ -35,22 +40,80 @@ pub fn crc8_j1850_bitwise(bytes: &[u8]) -> u8 {
     crc ^ 0xFF
 }
 
-/// The in-process closed loop (`rt_plant::ecu::closed_loop::run`) on the rig DBC.
-pub fn rig_closed_loop(
-    params: &VehicleParams,
-    maneuver: &Maneuver,
-    options: &ClosedLoopOptions,
-) -> ClosedLoopRun {
-    closed_loop::run(params, maneuver, options, &rig_dbc(), "bench.dbc").expect("rig DBC")
+/// What runs around the vehicle in a closed-loop test (by default nothing: the car
+/// alone).
+#[derive(Debug, Clone, Default)]
+pub struct Ecus {
+    /// The emulated VDC on B1.
+    pub vdc: Option<VdcParams>,
+    /// The ABS at the hydraulic unit.
+    pub abs: Option<AbsParams>,
+    /// Sensor models.
+    pub sensors: Option<SensorParams>,
+    /// Frames the gateway keeps from the VDC (connector cuts).
+    pub withhold: Vec<Withhold>,
+    /// Keep every frame on the buses.
+    pub record_buses: bool,
+}
+
+/// A closed-loop run of the rig library on the rig DBC with `ecus`.
+pub fn rig_closed_loop(params: &VehicleParams, maneuver: &Maneuver, ecus: &Ecus) -> SimRun {
+    let mut setup = ecu_setup(
+        (rig_dbc(), "bench.dbc".into()),
+        params.clone(),
+        maneuver.clone(),
+        ecus.vdc.clone(),
+        ecus.abs.clone(),
+        ecus.sensors,
+    )
+    .expect("the rig builds");
+    setup.record_buses = ecus.record_buses;
+    let script = withhold_script(&ecus.withhold).expect("withhold windows");
+    run_closed_loop(&setup, &script).expect("the run")
 }
 
 /// [`rig_closed_loop`] of the paper's step steer on the default vehicle.
-pub fn step_steer_closed_loop(options: &ClosedLoopOptions) -> ClosedLoopRun {
+pub fn step_steer_closed_loop(ecus: &Ecus) -> SimRun {
     rig_closed_loop(
         &VehicleParams::default(),
         &Maneuver::default_step_steer(),
-        options,
+        ecus,
     )
+}
+
+/// The ECUs' view of one VDC cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EcuSample {
+    /// Time of the VDC step [s].
+    pub t: f64,
+    /// The VDC's output.
+    pub vdc: VdcOutput,
+    /// The ABS had a wheel under slip control in a plant period since the previous
+    /// VDC step.
+    pub abs_active: bool,
+}
+
+/// The run's VDC steps, each with the ABS activity since the previous one.
+pub fn ecu_samples(run: &SimRun) -> Vec<EcuSample> {
+    let records = &run.outcome.records;
+    let mut k = 0;
+    run.outcome
+        .vdc_steps
+        .iter()
+        .map(|s| {
+            let t = s.t.as_secs_f64();
+            let mut abs_active = false;
+            while k < records.len() && records[k].t <= t + 1e-9 {
+                abs_active |= records[k].abs_active;
+                k += 1;
+            }
+            EcuSample {
+                t,
+                vdc: s.out,
+                abs_active,
+            }
+        })
+        .collect()
 }
 
 /// A simulated classic CAN bus at the rig's 500 kbit/s.

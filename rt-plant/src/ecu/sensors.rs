@@ -1,12 +1,14 @@
 //! Sensor models between the plant's true values and what a sensor puts on the bus:
-//! offset, Gaussian noise and delay per signal, each channel seeded from one seed
-//! with a small deterministic PRNG (SplitMix64, Box-Muller). Quantisation is the DBC
+//! offset, Gaussian noise and delay per signal, each channel its own named stream of
+//! the rig's one generator ([`can_port::rng::SeededRng`]) seeded from the file's seed.
+//! Quantisation is the DBC
 //! scaling's and happens when the frame is encoded.
 //!
 //! Use: build a [`SensorModel`] once for the rate it will be sampled at, then call
 //! [`SensorModel::apply`] once per sample; it allocates nothing after construction.
 //! Same seed, same sample sequence, same output bits.
 
+use can_port::rng::SeededRng;
 use serde::Deserialize;
 
 use crate::error::{ParamError, located, parse_toml, read_file};
@@ -83,50 +85,18 @@ impl SensorParams {
     }
 }
 
-/// SplitMix64: a tiny, fast, well-mixed 64-bit generator; enough for sensor noise.
-#[derive(Debug, Clone)]
-pub struct SplitMix64(u64);
-
-impl SplitMix64 {
-    /// A generator from a seed.
-    pub fn new(seed: u64) -> Self {
-        Self(seed)
-    }
-
-    /// The next 64 random bits.
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in (0, 1], 53 bits.
-    pub fn next_unit(&mut self) -> f64 {
-        ((self.next_u64() >> 11) + 1) as f64 / (1u64 << 53) as f64
-    }
-
-    /// Standard normal (Box-Muller, one value per call).
-    pub fn next_normal(&mut self) -> f64 {
-        let u1 = self.next_unit();
-        let u2 = self.next_unit();
-        (-2.0 * u1.ln()).sqrt() * (2.0 * core::f64::consts::PI * u2).cos()
-    }
-}
-
 /// One signal's model with its delay line.
 #[derive(Debug, Clone)]
 struct Channel {
     params: ChannelParams,
-    rng: SplitMix64,
+    rng: SeededRng,
     line: Vec<f64>,
     head: usize,
     filled: bool,
 }
 
 impl Channel {
-    fn new(params: ChannelParams, seed: u64, sample_period_s: f64) -> Self {
+    fn new(params: ChannelParams, rng: SeededRng, sample_period_s: f64) -> Self {
         let delay = if sample_period_s > 0.0 {
             (params.delay_s / sample_period_s).round().max(0.0) as usize
         } else {
@@ -134,7 +104,7 @@ impl Channel {
         };
         Self {
             params,
-            rng: SplitMix64::new(seed),
+            rng,
             line: vec![0.0; delay],
             head: 0,
             filled: false,
@@ -143,7 +113,7 @@ impl Channel {
 
     fn apply(&mut self, truth: f64) -> f64 {
         let noise = if self.params.noise_std > 0.0 {
-            self.params.noise_std * self.rng.next_normal()
+            self.params.noise_std * self.rng.standard_normal()
         } else {
             0.0
         };
@@ -176,18 +146,23 @@ pub struct SensorModel {
 impl SensorModel {
     /// Models sampled every `sample_period_s` seconds.
     pub fn new(params: &SensorParams, sample_period_s: f64) -> Self {
-        let mut seeds = SplitMix64::new(params.seed);
-        let mut channel = |p: ChannelParams| Channel::new(p, seeds.next_u64(), sample_period_s);
+        // Each channel its own named stream of the run's seed.
+        let channel = |p: ChannelParams, name: &str| {
+            Channel::new(p, SeededRng::for_stream(params.seed, name), sample_period_s)
+        };
         Self {
-            steer_sw: channel(params.steer_sw),
-            yaw_rate: channel(params.yaw_rate),
-            lateral: channel(params.lateral_acceleration),
-            longitudinal: channel(params.longitudinal_acceleration),
+            steer_sw: channel(params.steer_sw, "sensor.steer_sw"),
+            yaw_rate: channel(params.yaw_rate, "sensor.yaw_rate"),
+            lateral: channel(params.lateral_acceleration, "sensor.lateral_acceleration"),
+            longitudinal: channel(
+                params.longitudinal_acceleration,
+                "sensor.longitudinal_acceleration",
+            ),
             wheels: [
-                channel(params.wheel_speed),
-                channel(params.wheel_speed),
-                channel(params.wheel_speed),
-                channel(params.wheel_speed),
+                channel(params.wheel_speed, "sensor.wheel_speed_fl"),
+                channel(params.wheel_speed, "sensor.wheel_speed_fr"),
+                channel(params.wheel_speed, "sensor.wheel_speed_rl"),
+                channel(params.wheel_speed, "sensor.wheel_speed_rr"),
             ],
         }
     }

@@ -30,6 +30,7 @@
 //! Nothing in a period allocates: buffers are made by [`map::compile`] and
 //! [`PlantLoop::new`].
 
+pub mod hydraulics;
 pub mod io;
 pub mod map;
 pub mod record;
@@ -43,11 +44,13 @@ use crossbeam_channel::{Sender, TrySendError};
 use serde::Serialize;
 
 use crate::driver::{Driver, DriverView};
+use crate::ecu::params::AbsParams;
 use crate::ecu::sensors::{SensorModel, SensorParams};
 use crate::maneuver::Maneuver;
 use crate::params::VehicleParams;
-use crate::vehicle::{Input, Vehicle};
+use crate::vehicle::{Input, Outputs, Vehicle};
 
+pub use hydraulics::HydraulicUnit;
 pub use io::{
     ActuatorQuantity, ActuatorValues, MAX_RECORDED, MAX_RX_MESSAGES, MAX_TX_MESSAGES, PlantIo,
     RxStats, SensorQuantity, SensorValues, TxStats,
@@ -279,9 +282,13 @@ pub struct PlantLoop {
     actuators: ActuatorValues,
     last_steer: f64,
     sensors: SensorValues,
+    /// The vehicle's true outputs of the last period run.
+    outputs: Outputs,
     /// Offset, noise and delay between the model's truth and what the sensor frames
     /// carry; `None` sends the truth (quantised by the DBC scaling only).
     sensor_model: Option<SensorModel>,
+    /// Pedal and bus requests to wheel pressures (with the ABS, when fitted).
+    hydraulics: HydraulicUnit,
     timing: TimingStats,
     counters: LoopCounters,
 }
@@ -329,7 +336,9 @@ impl PlantLoop {
             actuators,
             last_steer: 0.0,
             sensors: SensorValues::default(),
+            outputs: Outputs::default(),
             sensor_model: None,
+            hydraulics: HydraulicUnit::direct(),
             timing: TimingStats::default(),
             counters: LoopCounters::default(),
         }
@@ -340,6 +349,18 @@ impl PlantLoop {
     pub fn with_sensor_model(mut self, params: &SensorParams) -> Self {
         self.sensor_model = Some(SensorModel::new(params, self.dt));
         self
+    }
+
+    /// Fits the car with the ABS of `params` at the hydraulic unit (it runs on its own
+    /// cycle, in whole loop periods).
+    pub fn with_abs(mut self, params: AbsParams) -> Self {
+        self.hydraulics = HydraulicUnit::with_abs(params, self.dt);
+        self
+    }
+
+    /// The hydraulic unit (whether its ABS is acting).
+    pub fn hydraulics(&self) -> &HydraulicUnit {
+        &self.hydraulics
     }
 
     /// The configuration.
@@ -488,6 +509,7 @@ impl PlantLoop {
                     compute,
                     input: work.input,
                     sensors: self.sensors,
+                    out: self.outputs,
                     tx_mask: work.sent.mask,
                     tx_counters: work.sent.counters,
                     frames_sent: work.sent.frames,
@@ -496,6 +518,7 @@ impl PlantLoop {
                     recorded: self.actuators.recorded,
                     overrun,
                     skipped_before: skipped as u32,
+                    abs_active: self.hydraulics.abs_active(),
                 };
                 match tx.try_send(rec) {
                     Ok(()) => {}
@@ -510,7 +533,9 @@ impl PlantLoop {
         Ok(done)
     }
 
-    /// The driver's input for grid period `k`, brakes per the configuration.
+    /// The driver's input for grid period `k`, brakes per the configuration: closed
+    /// loop, each wheel gets the higher of the pedal (the maneuver's brake) and the
+    /// request on the bus, through the hydraulic unit.
     fn command(&mut self, k: u64) -> Input {
         let (x, y, yaw) = self.vehicle.pose();
         let view = DriverView {
@@ -519,10 +544,21 @@ impl PlantLoop {
             yaw,
             speed: self.vehicle.speed(),
         };
-        let mut input = self.driver.command(k as f64 * self.dt, &view, self.dt);
+        let t = k as f64 * self.dt;
+        let mut input = self.driver.command(t, &view, self.dt);
+        let mut demand = input.brake_pa;
         if self.config.brakes_from_can {
-            input.brake_pa = self.actuators.brake_pa;
+            for (d, r) in demand.iter_mut().zip(self.actuators.brake_pa) {
+                *d = d.max(r);
+            }
         }
+        let wheels = if self.hydraulics.has_abs() {
+            self.vehicle.sensors().wheel_speed
+        } else {
+            [0.0; 4]
+        };
+        let now = period_offset(self.config.period, k);
+        input.brake_pa = self.hydraulics.apply(k, now, wheels, demand);
         input
     }
 
@@ -530,6 +566,7 @@ impl PlantLoop {
     /// the step: the instant the frames of this period describe).
     fn step_model(&mut self, input: &Input) {
         let out = self.vehicle.step(input, self.dt);
+        self.outputs = out;
         // The steering sensor reads the driver's command of this period.
         let mut truth = out.sensors;
         truth.steer_sw = input.steer_sw;

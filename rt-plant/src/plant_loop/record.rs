@@ -3,7 +3,7 @@
 use std::time::Duration;
 
 use super::io::{MAX_RECORDED, MAX_TX_MESSAGES, PlantIo, SensorValues};
-use crate::vehicle::Input;
+use crate::vehicle::{Input, Outputs};
 
 /// What one period did: a `Copy` value, so sending it through the channel does not
 /// allocate.
@@ -23,6 +23,9 @@ pub struct Record {
     pub input: Input,
     /// The sensor values of the period (what its frames carry), SI.
     pub sensors: SensorValues,
+    /// The vehicle's true outputs after the period's step (sideslip and everything
+    /// the sensors do not see), so a run's indicators need no second pass.
+    pub out: Outputs,
     /// Bit i: sent message i (mapping order) went out in this period.
     pub tx_mask: u32,
     /// Alive counter of each message sent in this period.
@@ -39,6 +42,8 @@ pub struct Record {
     pub overrun: bool,
     /// Periods skipped just before this one (the skip policy).
     pub skipped_before: u32,
+    /// The ABS had a wheel under slip control in its last cycle (not in the CSV).
+    pub abs_active: bool,
 }
 
 /// The CSV header line (no newline) for records of a loop with this mapping.

@@ -19,30 +19,36 @@
 use std::fmt;
 use std::fs;
 use std::path::{Path, PathBuf};
-use std::process::ExitCode;
-use std::time::Duration;
 
-use anyhow::{Context, Result, bail};
 use serde_json::Value;
 
-use super::file;
+use super::CampaignOutcome;
+use super::file::{self, Campaign};
 use super::report::{self, Row, RunValues};
-use super::{Outcome, report_outcome};
-use crate::run_cmd::SimRig;
+use crate::error::{Result, RigError};
+
+/// `Err(RigError::Invalid(format!(...)))`.
+macro_rules! bail {
+    ($($arg:tt)*) => {
+        return Err(RigError::Invalid(format!($($arg)*)))
+    };
+}
 
 /// The copy of the campaign file in a shard's directory.
-pub(super) const CAMPAIGN_COPY: &str = "campaign.toml";
+pub const CAMPAIGN_COPY: &str = "campaign.toml";
 
 /// `K/N`: shard K of N.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(super) struct ShardSpec {
-    pub(super) index: usize,
-    pub(super) count: usize,
+pub struct ShardSpec {
+    /// K, from 0.
+    pub index: usize,
+    /// N, at least 1.
+    pub count: usize,
 }
 
 impl ShardSpec {
     /// Whether fault `i` belongs to this shard.
-    pub(super) fn owns(self, i: usize) -> bool {
+    pub fn owns(self, i: usize) -> bool {
         i % self.count == self.index
     }
 }
@@ -53,8 +59,8 @@ impl fmt::Display for ShardSpec {
     }
 }
 
-/// Parses `--shard K/N` (clap shows the message with the value).
-pub(super) fn parse_spec(text: &str) -> Result<ShardSpec, String> {
+/// Parses `K/N` (the message says what is wrong, for the caller to show with the value).
+pub fn parse_spec(text: &str) -> Result<ShardSpec, String> {
     let (k, n) = text
         .split_once('/')
         .ok_or("expected K/N, shard K of N shards (e.g. 0/2)")?;
@@ -87,7 +93,7 @@ fn fnv1a64(bytes: &[u8]) -> u64 {
 }
 
 /// The campaign file's identity as summary.json names it: `fnv1a64:<16 hex digits>`.
-pub(super) fn campaign_hash(bytes: &[u8]) -> String {
+pub fn campaign_hash(bytes: &[u8]) -> String {
     format!("fnv1a64:{:016x}", fnv1a64(bytes))
 }
 
@@ -106,32 +112,33 @@ struct ShardOutput {
 }
 
 fn read_text(path: &Path) -> Result<String> {
-    fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))
+    fs::read_to_string(path).map_err(|e| RigError::read(path, e))
 }
 
 fn read_shard(dir: &Path) -> Result<ShardOutput> {
     let summary_path = dir.join("summary.json");
-    let summary: Value = serde_json::from_str(&read_text(&summary_path)?)
-        .with_context(|| format!("{}: not JSON", summary_path.display()))?;
     let at = summary_path.display();
-    let shard = summary.get("shard").ok_or_else(|| {
-        anyhow::anyhow!(
+    let summary: Value = serde_json::from_str(&read_text(&summary_path)?)
+        .map_err(|e| RigError::Invalid(format!("{at}: not JSON: {e}")))?;
+    let Some(shard) = summary.get("shard") else {
+        bail!(
             "{at}: no \"shard\": not the output of `bench campaign --shard K/N` (an unsharded \
              run needs no merge)"
-        )
-    })?;
+        );
+    };
+    let missing = |key: &str| RigError::Invalid(format!("{at}: missing or bad {key:?}"));
     let uint = |v: &Value, key: &str| -> Result<usize> {
         v.get(key)
             .and_then(Value::as_u64)
             .and_then(|n| usize::try_from(n).ok())
-            .with_context(|| format!("{at}: missing or bad {key:?}"))
+            .ok_or_else(|| missing(key))
     };
     let string = |key: &str| -> Result<String> {
         summary
             .get(key)
             .and_then(Value::as_str)
             .map(str::to_string)
-            .with_context(|| format!("{at}: missing or bad {key:?}"))
+            .ok_or_else(|| missing(key))
     };
     let index = uint(shard, "index")?;
     let count = uint(shard, "count")?;
@@ -160,7 +167,7 @@ fn read_shard(dir: &Path) -> Result<ShardOutput> {
         wall_time_s: summary
             .get("wall_time_s")
             .and_then(Value::as_f64)
-            .with_context(|| format!("{at}: missing or bad \"wall_time_s\""))?,
+            .ok_or_else(|| missing("wall_time_s"))?,
         campaign_text,
     })
 }
@@ -205,19 +212,19 @@ fn parse_line(line: &str, axes: usize, at: &str) -> Result<(Option<usize>, RunVa
         "none" => None,
         c => Some(
             c.parse::<usize>()
-                .with_context(|| format!("{at}: fault {c:?} is not an index"))?,
+                .map_err(|_| RigError::Invalid(format!("{at}: fault {c:?} is not an index")))?,
         ),
     };
     let mut edge = [0.0; 4];
     for (k, v) in edge.iter_mut().enumerate() {
         let c = cells[1 + axes + k];
-        *v = c
-            .parse()
-            .with_context(|| format!("{at}: indicator value {c:?} is not a number"))?;
+        *v = c.parse().map_err(|_| {
+            RigError::Invalid(format!("{at}: indicator value {c:?} is not a number"))
+        })?;
     }
     let counter = |c: &str| {
         c.parse::<u64>()
-            .with_context(|| format!("{at}: counter {c:?} is not a whole number"))
+            .map_err(|_| RigError::Invalid(format!("{at}: counter {c:?} is not a whole number")))
     };
     let values = RunValues {
         edge,
@@ -227,8 +234,47 @@ fn parse_line(line: &str, axes: usize, at: &str) -> Result<(Option<usize>, RunVa
     Ok((index, values))
 }
 
-/// `bench campaign --merge DIR...`: checks the shards and writes the unsharded files.
-pub(super) fn merge(dirs: &[PathBuf], out: Option<&Path>) -> Result<ExitCode> {
+/// Shards read back into one campaign's runs: [`Merged::outcome`] reports the same
+/// bytes as one unsharded run (timing fields aside).
+pub struct Merged {
+    campaign: Campaign,
+    file: String,
+    hash: String,
+    maneuver: String,
+    reference: RunValues,
+    rows: Vec<Row>,
+    threads: usize,
+    wall_time_s: f64,
+}
+
+impl Merged {
+    /// The merged runs as one campaign's outcome (the shards' summed wall time).
+    pub fn outcome(&self) -> CampaignOutcome<'_> {
+        CampaignOutcome {
+            campaign: &self.campaign,
+            file: self.file.clone(),
+            hash: self.hash.clone(),
+            maneuver: self.maneuver.clone(),
+            reference: self.reference,
+            rows: self.rows.clone(),
+            planned: self.rows.len(),
+            shard: None,
+            campaign_text: None,
+            partial: false,
+            threads: self.threads,
+            wall_time_s: self.wall_time_s,
+        }
+    }
+}
+
+/// Reads the `--shard K/N` output folders `dirs` of one campaign: checks they are one
+/// campaign (same hash) covering every fault exactly once (else names the missing or
+/// repeated fault indices), and that every row is what this build reports for its
+/// values. Nothing is re-run.
+pub fn merge(dirs: &[PathBuf]) -> Result<Merged> {
+    if dirs.is_empty() {
+        bail!("no shard folders to merge");
+    }
     let mut shards = dirs
         .iter()
         .map(|d| read_shard(d))
@@ -267,9 +313,8 @@ pub(super) fn merge(dirs: &[PathBuf], out: Option<&Path>) -> Result<ExitCode> {
     }
     let total = first.total;
     let copy_name = first.dir.join(CAMPAIGN_COPY).display().to_string();
-    let probe = SimRig::new(None, Duration::from_millis(1))?;
-    let mut campaign = file::load_campaign(&first.campaign_text, &copy_name, probe.dbc())?;
-    drop(probe);
+    let mut campaign =
+        file::load_campaign(&first.campaign_text, &copy_name, &crate::inputs::rig_dbc())?;
     if total > campaign.faults.len() {
         bail!(
             "{}: the shards say the campaign has {total} faults, its file has {}",
@@ -397,22 +442,17 @@ pub(super) fn merge(dirs: &[PathBuf], out: Option<&Path>) -> Result<ExitCode> {
         .into_iter()
         .map(|mut v| v.pop().expect("one row per fault").0)
         .collect();
-    let outcome = Outcome {
-        campaign: &campaign,
-        file: &first.file,
+    Ok(Merged {
+        file: first.file.clone(),
         hash: first.hash.clone(),
-        maneuver: &first.maneuver,
+        maneuver: first.maneuver.clone(),
         reference: reference.expect("at least one shard").0,
-        done: rows.iter().collect(),
-        planned: total,
-        shard: None,
-        partial: false,
+        rows,
         // The merged run's timing: the compute the shards spent together.
         threads: shards.iter().map(|s| s.threads).max().unwrap_or(1),
         wall_time_s: shards.iter().map(|s| s.wall_time_s).sum(),
-    };
-    report_outcome(&outcome, out)?;
-    Ok(ExitCode::SUCCESS)
+        campaign,
+    })
 }
 
 #[cfg(test)]

@@ -1,7 +1,10 @@
-//! Deterministic randomness: SplitMix64 to derive streams, xoshiro256** to draw.
+//! Deterministic randomness, the one generator of the rig: SplitMix64 to derive
+//! streams, xoshiro256** to draw.
 //!
-//! Every fault owns one stream derived from the run seed and the fault's *name*, so
-//! adding, removing or reordering other faults never changes its random choices.
+//! Everything random in a run (sensor noise in the plant, lossy and noisy faults in the
+//! fault engine) draws from a [`SeededRng`] stream derived from the run's seed and the
+//! stream's *name* ([`SeededRng::for_stream`]), so adding, removing or reordering other
+//! streams never changes a stream's draws, and a run is a pure function of its seed.
 
 /// SplitMix64: a tiny generator used here to expand one 64-bit seed into good states.
 #[derive(Debug, Clone)]
@@ -25,20 +28,21 @@ impl SplitMix64 {
 
 /// xoshiro256**: fast, 256-bit state, good statistical quality for simulation.
 #[derive(Debug, Clone)]
-pub struct FaultRng {
+pub struct SeededRng {
     s: [u64; 4],
 }
 
-impl FaultRng {
+impl SeededRng {
     /// A stream seeded from a single number (state expanded with SplitMix64).
     pub fn from_seed(seed: u64) -> Self {
         let mut sm = SplitMix64::new(seed);
         let s = [sm.next_u64(), sm.next_u64(), sm.next_u64(), sm.next_u64()];
-        FaultRng { s }
+        SeededRng { s }
     }
 
-    /// The stream of the fault called `name` in a run seeded with `seed`.
-    pub fn for_fault(seed: u64, name: &str) -> Self {
+    /// The stream called `name` (a fault's name, a sensor channel's) in a run seeded
+    /// with `seed`.
+    pub fn for_stream(seed: u64, name: &str) -> Self {
         Self::from_seed(seed ^ fnv1a(name.as_bytes()).rotate_left(17))
     }
 
@@ -117,9 +121,9 @@ mod tests {
 
     #[test]
     fn streams_depend_on_name_not_order() {
-        let mut a = FaultRng::for_fault(7, "cut");
-        let mut b = FaultRng::for_fault(7, "cut");
-        let mut c = FaultRng::for_fault(7, "noise");
+        let mut a = SeededRng::for_stream(7, "cut");
+        let mut b = SeededRng::for_stream(7, "cut");
+        let mut c = SeededRng::for_stream(7, "noise");
         let xa: Vec<u64> = (0..4).map(|_| a.next_u64()).collect();
         let xb: Vec<u64> = (0..4).map(|_| b.next_u64()).collect();
         let xc: Vec<u64> = (0..4).map(|_| c.next_u64()).collect();
@@ -129,7 +133,7 @@ mod tests {
 
     #[test]
     fn draws_stay_in_range_with_plausible_moments() {
-        let mut r = FaultRng::from_seed(1);
+        let mut r = SeededRng::from_seed(1);
         let n = 20_000;
         let mut sum = 0.0;
         let mut sum_sq = 0.0;

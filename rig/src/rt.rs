@@ -2,11 +2,11 @@
 //! affinity, a prefaulted stack.
 //!
 //! Call [`setup`] on the thread that runs the loop, after every other thread (record
-//! writer, Ctrl-C handler) has been started: Linux scheduling policy and affinity are
+//! writer, signal handler) has been started: Linux scheduling policy and affinity are
 //! per thread and inherited by threads created later, so the helpers stay ordinary
 //! time-shared threads. Each step that the system refuses (EPERM without
-//! CAP_SYS_NICE / CAP_IPC_LOCK, a CPU that does not exist) is reported once on stderr
-//! and the run goes on without it.
+//! CAP_SYS_NICE / CAP_IPC_LOCK, a CPU that does not exist) is listed in the report's
+//! `refused` (the command says each once) and the run goes on without it.
 
 use std::io;
 
@@ -44,10 +44,7 @@ pub fn setup(request: RtRequest) -> RtReport {
     if request.priority.is_none() && request.cpu.is_none() {
         return report;
     }
-    let mut refuse = |what: String| {
-        eprintln!("warning: {what}; running without it");
-        report.refused.push(what);
-    };
+    let mut refuse = |what: String| report.refused.push(what);
 
     // Memory first: the locked pages then include everything touched below.
     // SAFETY: mlockall takes flags only.

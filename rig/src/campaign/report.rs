@@ -7,10 +7,10 @@ use std::fmt::Write as _;
 use rt_plant::metrics::PaperIndicators;
 
 use super::file::{Axis, Campaign, FaultPoint, Threshold};
-use crate::run_cmd::SimRunResult;
+use crate::sim::SimRun;
 
 /// The four indicators in the paper's order: key, label, unit of the raw value.
-pub(super) const INDICATORS: [(&str, &str, &str); 4] = [
+pub const INDICATORS: [(&str, &str, &str); 4] = [
     ("max_yaw_rate", "MAX Yaw rate", "deg_s"),
     ("max_sideslip", "MAX Sideslip angle", "deg"),
     ("min_sideslip", "MIN Sideslip angle", "deg"),
@@ -22,7 +22,7 @@ pub(super) const INDICATORS: [(&str, &str, &str); 4] = [
 ];
 
 /// The indicators as numbers at the edge (degrees, deg/s, m/s^2), in INDICATORS order.
-pub(super) fn edge_values(i: &PaperIndicators) -> [f64; 4] {
+pub fn edge_values(i: &PaperIndicators) -> [f64; 4] {
     [
         i.max_yaw_rate.to_degrees(),
         i.max_sideslip.to_degrees(),
@@ -36,19 +36,22 @@ pub(super) fn edge_values(i: &PaperIndicators) -> [f64; 4] {
 /// (shortest round-trip decimals), so a row read back from a shard's results.csv
 /// reports the same bytes as the run itself.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub(super) struct RunValues {
+pub struct RunValues {
     /// [`edge_values`] of the run's indicators.
-    pub(super) edge: [f64; 4],
-    pub(super) dropped_b2_to_b1: u64,
-    pub(super) vdc_degraded_steps: u64,
+    pub edge: [f64; 4],
+    /// Frames the gateway dropped B2->B1 (the sensor direction).
+    pub dropped_b2_to_b1: u64,
+    /// VDC steps run degraded (sensor timeouts).
+    pub vdc_degraded_steps: u64,
 }
 
 impl RunValues {
-    pub(super) fn of(run: &SimRunResult) -> RunValues {
+    /// What a campaign keeps of a finished run.
+    pub fn of(run: &SimRun) -> RunValues {
         RunValues {
-            edge: edge_values(&run.indicators),
-            dropped_b2_to_b1: run.dropped_b2_to_b1,
-            vdc_degraded_steps: run.vdc_degraded_steps,
+            edge: edge_values(&run.indicators()),
+            dropped_b2_to_b1: run.outcome.faults[1].dropped,
+            vdc_degraded_steps: run.outcome.vdc_degraded() as u64,
         }
     }
 }
@@ -68,14 +71,18 @@ fn losses_pct(x: &[f64; 4], r: &[f64; 4]) -> [f64; 4] {
 
 /// The threshold manager's verdict on one loss.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
-pub(super) enum Class {
+pub enum Class {
+    /// No threshold reached.
     Correct,
+    /// The warning threshold reached.
     Warning,
+    /// The error threshold reached.
     Error,
 }
 
 impl Class {
-    pub(super) fn of(loss_pct: f64, th: &Threshold) -> Class {
+    /// The class of a loss [%] against a threshold.
+    pub fn of(loss_pct: f64, th: &Threshold) -> Class {
         if loss_pct >= th.error_pct {
             Class::Error
         } else if loss_pct >= th.warning_pct {
@@ -85,7 +92,8 @@ impl Class {
         }
     }
 
-    pub(super) fn name(self) -> &'static str {
+    /// `correct`, `warning` or `error`.
+    pub fn name(self) -> &'static str {
         match self {
             Class::Correct => "correct",
             Class::Warning => "warning",
@@ -107,17 +115,24 @@ const NOT_RUN_COLOUR: &str = "#bdbdbd";
 
 /// One fault's outcome.
 #[derive(Debug, Clone, Copy)]
-pub(super) struct Row {
-    pub(super) index: usize,
-    pub(super) point: FaultPoint,
-    pub(super) run: RunValues,
-    pub(super) loss_pct: [f64; 4],
-    pub(super) warning: [bool; 4],
-    pub(super) error: [bool; 4],
+pub struct Row {
+    /// Index of the fault in the campaign.
+    pub index: usize,
+    /// Its grid point.
+    pub point: FaultPoint,
+    /// What its run gave.
+    pub run: RunValues,
+    /// Loss per indicator [%] against the fault-free run.
+    pub loss_pct: [f64; 4],
+    /// Warning flag per indicator.
+    pub warning: [bool; 4],
+    /// Error flag per indicator.
+    pub error: [bool; 4],
 }
 
 impl Row {
-    pub(super) fn new(
+    /// The outcome of fault `index` at `point` whose run gave `run`, against `reference`.
+    pub fn new(
         index: usize,
         point: FaultPoint,
         run: RunValues,
@@ -142,16 +157,18 @@ impl Row {
         }
     }
 
-    pub(super) fn warnings(&self) -> usize {
+    /// How many indicators raised a warning.
+    pub fn warnings(&self) -> usize {
         self.warning.iter().filter(|w| **w).count()
     }
 
-    pub(super) fn has_error(&self) -> bool {
+    /// Whether an indicator crossed its error threshold.
+    pub fn has_error(&self) -> bool {
         self.error.iter().any(|e| *e)
     }
 
     /// The indicator with the largest loss, and that loss (first one on ties).
-    pub(super) fn worst(&self) -> (usize, f64) {
+    pub fn worst(&self) -> (usize, f64) {
         let mut k = 0;
         for i in 1..4 {
             if self.loss_pct[i] > self.loss_pct[k] {
@@ -162,7 +179,8 @@ impl Row {
     }
 }
 
-pub(super) fn csv_header(axes: &[Axis]) -> String {
+/// results.csv's header line.
+pub fn csv_header(axes: &[Axis]) -> String {
     let mut h = String::from("fault,start_s,duration_s");
     if let Some(p) = axes.get(2) {
         let _ = write!(h, ",{}", p.column);
@@ -184,7 +202,7 @@ pub(super) fn csv_header(axes: &[Axis]) -> String {
 }
 
 /// One results.csv line: the fault-free run (`row` None) or a fault's.
-pub(super) fn csv_line(out: &mut String, axes: &[Axis], run: &RunValues, row: Option<&Row>) {
+pub fn csv_line(out: &mut String, axes: &[Axis], run: &RunValues, row: Option<&Row>) {
     match row {
         Some(r) => {
             let _ = write!(out, "{}", r.index);
@@ -226,15 +244,19 @@ pub(super) fn csv_line(out: &mut String, axes: &[Axis], run: &RunValues, row: Op
 
 /// Table 1 and Table 2 counts.
 #[derive(Debug, Default, Clone, Copy)]
-pub(super) struct Tables {
-    pub(super) warnings: [u64; 4],
-    pub(super) errors: [u64; 4],
+pub struct Tables {
+    /// Warnings per indicator (Table 1).
+    pub warnings: [u64; 4],
+    /// Errors per indicator (Table 1).
+    pub errors: [u64; 4],
     /// Runs by number of warnings raised (0..=4); index 0 are the correct executions.
-    pub(super) by_warnings: [u64; 5],
-    pub(super) runs_with_error: u64,
+    pub by_warnings: [u64; 5],
+    /// Runs with at least one error (Table 2).
+    pub runs_with_error: u64,
 }
 
-pub(super) fn tables<'a>(rows: impl Iterator<Item = &'a Row>) -> Tables {
+/// Tables 1 and 2 of these rows.
+pub fn tables<'a>(rows: impl Iterator<Item = &'a Row>) -> Tables {
     let mut t = Tables::default();
     for r in rows {
         for k in 0..4 {
@@ -247,7 +269,8 @@ pub(super) fn tables<'a>(rows: impl Iterator<Item = &'a Row>) -> Tables {
     t
 }
 
-pub(super) fn tables_text(t: &Tables) -> String {
+/// Tables 1 and 2 as the terminal shows them.
+pub fn tables_text(t: &Tables) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "Table 1: statistics of the fault injection campaign");
     let _ = writeln!(s, "  {:<26} {:>9} {:>7}", "indicator", "warnings", "errors");
@@ -275,7 +298,7 @@ pub(super) fn tables_text(t: &Tables) -> String {
 
 /// The `n` faults with the largest loss of any indicator, worst first (ties: fault
 /// order).
-pub(super) fn worst_faults<'a>(rows: &[&'a Row], n: usize) -> Vec<&'a Row> {
+pub fn worst_faults<'a>(rows: &[&'a Row], n: usize) -> Vec<&'a Row> {
     let mut v: Vec<&Row> = rows.to_vec();
     v.sort_by(|a, b| {
         b.worst()
@@ -288,7 +311,7 @@ pub(super) fn worst_faults<'a>(rows: &[&'a Row], n: usize) -> Vec<&'a Row> {
 }
 
 /// The terminal's verdict: the worst faults and how many the vehicle survives.
-pub(super) fn verdict_text(campaign: &Campaign, rows: &[&Row]) -> String {
+pub fn verdict_text(campaign: &Campaign, rows: &[&Row]) -> String {
     let mut s = String::new();
     let survived = rows.iter().filter(|r| !r.has_error()).count();
     let warned = rows
@@ -326,28 +349,31 @@ pub(super) fn verdict_text(campaign: &Campaign, rows: &[&Row]) -> String {
 
 /// One indicator's worst loss over a two-axis grid (the other axes folded by taking
 /// the largest loss).
-pub(super) struct LossMap {
+pub struct LossMap {
     /// The horizontal axis (index into the campaign's axes).
-    pub(super) x: usize,
+    pub x: usize,
     /// The vertical axis.
-    pub(super) y: usize,
+    pub y: usize,
     /// Axes folded into each cell.
-    pub(super) folded: Vec<usize>,
+    pub folded: Vec<usize>,
     /// `cells[y * nx + x]`; `None`: no fault of the cell ran.
-    pub(super) cells: Vec<Option<f64>>,
-    pub(super) nx: usize,
-    pub(super) ny: usize,
+    pub cells: Vec<Option<f64>>,
+    /// Cells along x.
+    pub nx: usize,
+    /// Cells along y.
+    pub ny: usize,
 }
 
 /// The map's axes: the first two swept axes in the order start, duration, parameter
 /// (filled up with unswept ones), x first.
-pub(super) fn map_axes(axes: &[Axis]) -> (usize, usize, Vec<usize>) {
+pub fn map_axes(axes: &[Axis]) -> (usize, usize, Vec<usize>) {
     let mut order: Vec<usize> = (0..axes.len()).filter(|&i| axes[i].is_swept()).collect();
     order.extend((0..axes.len()).filter(|&i| !axes[i].is_swept()));
     (order[0], order[1], order[2..].to_vec())
 }
 
-pub(super) fn loss_map(axes: &[Axis], rows: &[&Row], indicator: usize) -> LossMap {
+/// The loss map of `indicator` over the map's two axes.
+pub fn loss_map(axes: &[Axis], rows: &[&Row], indicator: usize) -> LossMap {
     let (x, y, folded) = map_axes(axes);
     let (nx, ny) = (axes[x].len(), axes[y].len());
     let mut cells: Vec<Option<f64>> = vec![None; nx * ny];
@@ -393,7 +419,7 @@ fn folded_text(map: &LossMap, axes: &[Axis]) -> Option<String> {
 
 /// The map as a CSV matrix: the first row names the axes (`y\x`) and holds the x
 /// values, each further row is one y value and its losses [%] (empty: not run).
-pub(super) fn map_csv(map: &LossMap, axes: &[Axis]) -> String {
+pub fn map_csv(map: &LossMap, axes: &[Axis]) -> String {
     let (xa, ya) = (&axes[map.x], &axes[map.y]);
     let mut s = format!("{}\\{}", ya.column, xa.column);
     for i in 0..map.nx {
@@ -433,12 +459,7 @@ fn xml(text: &str) -> String {
 
 /// The map as a self-contained SVG heatmap: one rectangle per cell coloured by its
 /// class, its loss in a `<title>` tooltip; x to the right, y upwards.
-pub(super) fn map_svg(
-    campaign: &Campaign,
-    map: &LossMap,
-    indicator: usize,
-    th: &Threshold,
-) -> String {
+pub fn map_svg(campaign: &Campaign, map: &LossMap, indicator: usize, th: &Threshold) -> String {
     let axes = &campaign.axes;
     let (xa, ya) = (&axes[map.x], &axes[map.y]);
     let cell_w = (960.0 / map.nx as f64).clamp(4.0, 48.0);
