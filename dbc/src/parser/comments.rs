@@ -51,12 +51,18 @@ impl<'a> Parser<'a> {
         Ok(unescape(self.slice(open + 1, close)))
     }
 
+    /// The comment text and the `;` that end every form of `CM_`.
+    fn comment_end(&mut self) -> PResult<String> {
+        let text = self.comment_text()?;
+        self.end_statement("CM_")?;
+        Ok(text)
+    }
+
     /// `CM_ "text";` and `CM_ BU_|BO_|SG_|EV_ ... "text";`.
     pub(super) fn comment(&mut self, start: usize) -> PResult<()> {
         self.skip_ws();
         if self.peek() == Some(b'"') {
-            let text = self.comment_text()?;
-            self.end_statement("CM_")?;
+            let text = self.comment_end()?;
             match &mut self.dbc.comment {
                 Some(comment) => {
                     comment.push('\n');
@@ -75,14 +81,12 @@ impl<'a> Parser<'a> {
         match object {
             "BU_" => {
                 let node = self.name("node name")?;
-                let text = self.comment_text()?;
-                self.end_statement("CM_")?;
+                let text = self.comment_end()?;
                 self.pending.push((start, Pending::NodeComment(node, text)));
             }
             "BO_" => {
                 let id = self.u32("message id")?;
-                let text = self.comment_text()?;
-                self.end_statement("CM_")?;
+                let text = self.comment_end()?;
                 self.pending
                     .push((start, Pending::MessageComment(id, text)));
             }
@@ -90,8 +94,7 @@ impl<'a> Parser<'a> {
                 let id = self.u32("message id")?;
                 self.skip_ws();
                 if self.peek() == Some(b'"') {
-                    let text = self.comment_text()?;
-                    self.end_statement("CM_")?;
+                    let text = self.comment_end()?;
                     self.warn(
                         start,
                         format!(
@@ -102,23 +105,20 @@ impl<'a> Parser<'a> {
                         .push((start, Pending::MessageComment(id, text)));
                 } else {
                     let signal = self.name("signal name")?;
-                    let text = self.comment_text()?;
-                    self.end_statement("CM_")?;
+                    let text = self.comment_end()?;
                     self.pending
                         .push((start, Pending::SignalComment(id, signal, text)));
                 }
             }
             "EV_" => {
                 let name = self.name("environment variable name")?;
-                let text = self.comment_text()?;
-                self.end_statement("CM_")?;
+                let text = self.comment_end()?;
                 self.pending.push((start, Pending::EnvComment(name, text)));
             }
             word if !word.is_empty() && word.bytes().all(|b| b.is_ascii_digit()) => {
                 self.pos = object_start;
                 let id = self.u32("message id")?;
-                let text = self.comment_text()?;
-                self.end_statement("CM_")?;
+                let text = self.comment_end()?;
                 self.warn(
                     start,
                     format!("CM_ {id} lacks the BO_ keyword; read as a comment on message {id}"),

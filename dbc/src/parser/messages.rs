@@ -147,11 +147,7 @@ impl<'a> Parser<'a> {
         self.expect(b',', "',' between factor and offset")?;
         let offset = self.float("offset")?;
         self.expect(b')', "')' after the offset")?;
-        self.expect(b'[', "'[' before the minimum")?;
-        let min = self.float("minimum")?;
-        self.expect(b'|', "'|' between minimum and maximum")?;
-        let max = self.float("maximum")?;
-        self.expect(b']', "']' after the maximum")?;
+        let (min, max) = self.range()?;
         Ok(Scaling {
             byte_order,
             value_type,

@@ -119,11 +119,7 @@ impl<'a> Parser<'a> {
             2 => EnvVarType::String,
             _ => return Err(self.error_at(type_start, "environment variable type (0, 1 or 2)")),
         };
-        self.expect(b'[', "'[' before the minimum")?;
-        let min = self.float("minimum")?;
-        self.expect(b'|', "'|' between minimum and maximum")?;
-        let max = self.float("maximum")?;
-        self.expect(b']', "']' after the maximum")?;
+        let (min, max) = self.range()?;
         let unit = self.string("quoted unit")?;
         let initial = self.float("initial value")?;
         let id = self.unsigned("environment variable id")?;

@@ -144,6 +144,16 @@ impl<'a> Parser<'a> {
         Ok(value)
     }
 
+    /// `[min|max]`, as in `SG_`, `SGTYPE_` and `EV_`.
+    pub(super) fn range(&mut self) -> PResult<(f64, f64)> {
+        self.expect(b'[', "'[' before the minimum")?;
+        let min = self.float("minimum")?;
+        self.expect(b'|', "'|' between minimum and maximum")?;
+        let max = self.float("maximum")?;
+        self.expect(b']', "']' after the maximum")?;
+        Ok((min, max))
+    }
+
     /// An unsigned integer (digits only).
     pub(super) fn unsigned(&mut self, what: &str) -> PResult<u64> {
         self.skip_ws();

@@ -75,16 +75,29 @@ impl<'a> Parser<'a> {
         self.check_attributes(&message_index, &node_index, &env_index);
     }
 
+    /// The message with DBC id `id` (the first one when several share it).
+    fn message_mut(&mut self, index: &HashMap<u32, usize>, id: u32) -> Option<&mut Message> {
+        index.get(&id).and_then(|&i| self.dbc.messages.get_mut(i))
+    }
+
+    /// The environment variable called `name`.
+    fn env_mut(
+        &mut self,
+        index: &HashMap<String, usize>,
+        name: &str,
+    ) -> Option<&mut EnvironmentVariable> {
+        index
+            .get(name)
+            .and_then(|&i| self.dbc.environment_variables.get_mut(i))
+    }
+
     fn signal_mut(
         &mut self,
         index: &HashMap<u32, usize>,
         id: u32,
         signal: &str,
     ) -> Result<&mut Signal, String> {
-        let Some(&i) = index.get(&id) else {
-            return Err(format!("there is no message {id}"));
-        };
-        let Some(message) = self.dbc.messages.get_mut(i) else {
+        let Some(message) = self.message_mut(index, id) else {
             return Err(format!("there is no message {id}"));
         };
         let name = message.name.clone();
@@ -93,6 +106,14 @@ impl<'a> Parser<'a> {
             .iter_mut()
             .find(|s| s.name == signal)
             .ok_or_else(|| format!("message {id} ({name}) has no signal {signal}"))
+    }
+
+    /// Warns that `statement` refers to `object`, which does not exist, and is dropped.
+    fn dropped(&mut self, position: usize, statement: &str, object: std::fmt::Arguments<'_>) {
+        self.warn(
+            position,
+            format!("{statement} for {object}, which does not exist; dropped"),
+        );
     }
 
     fn attach(
@@ -115,52 +136,34 @@ impl<'a> Parser<'a> {
                     format!("CM_ BU_ for node {node}, which BU_ does not list; dropped"),
                 ),
             },
-            Pending::MessageComment(id, text) => {
-                match messages
-                    .get(&id)
-                    .and_then(|&i| self.dbc.messages.get_mut(i))
-                {
-                    Some(message) => {
-                        if message.comment.is_some() {
-                            let name = message.name.clone();
-                            self.warn(
-                                position,
-                                format!("message {id} ({name}) has a second comment; the last one is kept"),
-                            );
-                        }
-                        if let Some(message) = messages
-                            .get(&id)
-                            .and_then(|&i| self.dbc.messages.get_mut(i))
-                        {
-                            message.comment = Some(text);
-                        }
+            Pending::MessageComment(id, text) => match self.message_mut(messages, id) {
+                Some(message) => {
+                    if message.comment.replace(text).is_some() {
+                        let name = message.name.clone();
+                        self.warn(
+                            position,
+                            format!(
+                                "message {id} ({name}) has a second comment; the last one is kept"
+                            ),
+                        );
                     }
-                    None => self.warn(
-                        position,
-                        format!("CM_ for message {id}, which does not exist; dropped"),
-                    ),
                 }
-            }
+                None => self.dropped(position, "CM_", format_args!("message {id}")),
+            },
             Pending::SignalComment(id, signal, text) => {
                 match self.signal_mut(messages, id, signal) {
                     Ok(s) => s.comment = Some(text),
                     Err(why) => self.warn(position, format!("CM_ SG_ dropped: {why}")),
                 }
             }
-            Pending::EnvComment(name, text) => {
-                match envs
-                    .get(name)
-                    .and_then(|&i| self.dbc.environment_variables.get_mut(i))
-                {
-                    Some(env) => env.comment = Some(text),
-                    None => self.warn(
-                        position,
-                        format!(
-                            "CM_ EV_ for environment variable {name}, which does not exist; dropped"
-                        ),
-                    ),
-                }
-            }
+            Pending::EnvComment(name, text) => match self.env_mut(envs, name) {
+                Some(env) => env.comment = Some(text),
+                None => self.dropped(
+                    position,
+                    "CM_ EV_",
+                    format_args!("environment variable {name}"),
+                ),
+            },
             Pending::SignalValues(id, signal, values) => {
                 match self.signal_mut(messages, id, signal) {
                     Ok(s) => {
@@ -176,20 +179,14 @@ impl<'a> Parser<'a> {
                     Err(why) => self.warn(position, format!("VAL_ dropped: {why}")),
                 }
             }
-            Pending::EnvValues(name, values) => {
-                match envs
-                    .get(name)
-                    .and_then(|&i| self.dbc.environment_variables.get_mut(i))
-                {
-                    Some(env) => env.value_descriptions = values,
-                    None => self.warn(
-                        position,
-                        format!(
-                            "VAL_ for environment variable {name}, which does not exist; dropped"
-                        ),
-                    ),
-                }
-            }
+            Pending::EnvValues(name, values) => match self.env_mut(envs, name) {
+                Some(env) => env.value_descriptions = values,
+                None => self.dropped(
+                    position,
+                    "VAL_",
+                    format_args!("environment variable {name}"),
+                ),
+            },
             Pending::SignalValueType(id, signal, value_type) => {
                 match self.signal_mut(messages, id, signal) {
                     Ok(s) => {
@@ -216,36 +213,27 @@ impl<'a> Parser<'a> {
                 Ok(s) => s.extended_multiplexing.push(mux),
                 Err(why) => self.warn(position, format!("SG_MUL_VAL_ dropped: {why}")),
             },
-            Pending::Transmitters(id, senders) => {
-                match messages
-                    .get(&id)
-                    .and_then(|&i| self.dbc.messages.get_mut(i))
-                {
-                    Some(message) => {
-                        for sender in senders {
-                            if !message.extra_transmitters.contains(&sender) {
-                                message.extra_transmitters.push(sender);
-                            }
+            Pending::Transmitters(id, senders) => match self.message_mut(messages, id) {
+                Some(message) => {
+                    for sender in senders {
+                        if !message.extra_transmitters.contains(&sender) {
+                            message.extra_transmitters.push(sender);
                         }
                     }
-                    None => self.warn(
-                        position,
-                        format!("BO_TX_BU_ for message {id}, which does not exist; dropped"),
-                    ),
                 }
-            }
-            Pending::EnvDataSize(name, size) => {
-                match envs.get(name).and_then(|&i| self.dbc.environment_variables.get_mut(i)) {
-                    Some(env) => {
-                        env.data_size = Some(size);
-                        env.var_type = EnvVarType::Data;
-                    }
-                    None => self.warn(
-                        position,
-                        format!("ENVVAR_DATA_ for environment variable {name}, which does not exist; dropped"),
-                    ),
+                None => self.dropped(position, "BO_TX_BU_", format_args!("message {id}")),
+            },
+            Pending::EnvDataSize(name, size) => match self.env_mut(envs, name) {
+                Some(env) => {
+                    env.data_size = Some(size);
+                    env.var_type = EnvVarType::Data;
                 }
-            }
+                None => self.dropped(
+                    position,
+                    "ENVVAR_DATA_",
+                    format_args!("environment variable {name}"),
+                ),
+            },
         }
     }
 }
