@@ -3,7 +3,9 @@
 use proptest::prelude::*;
 
 use super::*;
-use crate::model::{ByteOrder, ExtendedMultiplexing, Message, MessageId, Multiplexing, Signal};
+use crate::model::{
+    ByteOrder, ExtendedMultiplexing, Message, MessageId, Multiplexing, Signal, ValueType,
+};
 
 fn signal(name: &str, start_bit: u32, size: u32, order: ByteOrder, vt: ValueType) -> Signal {
     Signal {
