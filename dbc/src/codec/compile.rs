@@ -16,6 +16,26 @@ pub(super) enum Kind {
     Float64,
 }
 
+impl Kind {
+    /// The value a switch of this kind with raw `bits` compares against its ranges;
+    /// `None` when it can select nothing (negative or float). `sign_shift` is 64
+    /// minus the signal's length.
+    #[inline(always)]
+    pub(super) fn selector(self, bits: u64, sign_shift: u32) -> Option<u64> {
+        match self {
+            Kind::Unsigned => Some(bits),
+            Kind::Signed => u64::try_from(sign_extend(bits, sign_shift)).ok(),
+            Kind::Float32 | Kind::Float64 => None,
+        }
+    }
+}
+
+/// The low `64 - sign_shift` bits of `bits` read as a two's-complement number.
+#[inline(always)]
+pub(super) fn sign_extend(bits: u64, sign_shift: u32) -> i64 {
+    ((bits << sign_shift) as i64) >> sign_shift
+}
+
 /// When a signal is present.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) enum Condition {

@@ -1,6 +1,6 @@
 //! Decoding: reading the signals present in a payload, switches first.
 
-use super::compile::{Hot, Kind};
+use super::compile::{Hot, Kind, sign_extend};
 use super::layout::{BitLayout, PADDED};
 use super::{DecodedSignal, MAX_PAYLOAD, MAX_SWITCHES, MessageCodec, RawValue};
 
@@ -13,7 +13,7 @@ impl Hot {
                 bits as f64 * self.factor + self.offset,
             ),
             Kind::Signed => {
-                let v = ((bits << self.sign_shift) as i64) >> self.sign_shift;
+                let v = sign_extend(bits, u32::from(self.sign_shift));
                 (RawValue::Signed(v), v as f64 * self.factor + self.offset)
             }
             Kind::Float32 => {
@@ -24,17 +24,6 @@ impl Hot {
                 let v = f64::from_bits(bits);
                 (RawValue::Float(v), v * self.factor + self.offset)
             }
-        }
-    }
-
-    #[inline(always)]
-    fn selector(&self, bits: u64) -> Option<u64> {
-        match self.kind {
-            Kind::Unsigned => Some(bits),
-            Kind::Signed => {
-                u64::try_from(((bits << self.sign_shift) as i64) >> self.sign_shift).ok()
-            }
-            Kind::Float32 | Kind::Float64 => None,
         }
     }
 }
@@ -113,8 +102,10 @@ impl MessageCodec {
             let h = &self.hot[i];
             if h.layout.fits(len)
                 && self.selected(h, &values, active)
-                && let (Some(slot), Some(v)) =
-                    (self.signals[i].switch_slot, h.selector(read(&h.layout)))
+                && let (Some(slot), Some(v)) = (
+                    self.signals[i].switch_slot,
+                    h.kind.selector(read(&h.layout), u32::from(h.sign_shift)),
+                )
             {
                 values[usize::from(slot)] = v;
                 active |= 1 << slot;

@@ -6,21 +6,6 @@ use super::layout::PADDED;
 use super::{EncodeError, MAX_PAYLOAD, MessageCodec, Payload, RawValue};
 
 impl SignalPlan {
-    /// The value a switch compares against its ranges; `None` when it can select
-    /// nothing (negative or float).
-    #[inline(always)]
-    fn selector(&self, bits: u64) -> Option<u64> {
-        match self.kind {
-            Kind::Unsigned => Some(bits),
-            Kind::Signed => {
-                let unused = 64 - self.size;
-                let v = ((bits << unused) as i64) >> unused;
-                u64::try_from(v).ok()
-            }
-            Kind::Float32 | Kind::Float64 => None,
-        }
-    }
-
     fn kind_name(&self) -> &'static str {
         match self.kind {
             Kind::Unsigned => "unsigned",
@@ -184,7 +169,8 @@ impl MessageCodec {
             let ranges = &self.ranges[start as usize..(start + len) as usize];
             let bits = bits_of(k)?;
             let selected = sw
-                .selector(bits)
+                .kind
+                .selector(bits, 64 - sw.size)
                 .is_some_and(|v| ranges.iter().any(|&(lo, hi)| lo <= v && v <= hi));
             if !selected {
                 return Err(EncodeError::MuxMismatch {
@@ -217,34 +203,35 @@ impl MessageCodec {
         }
     }
 
-    /// Encodes physical values given by signal index into a zeroed payload of the
-    /// message's length. Signals not given are raw 0. Allocation-free unless it fails.
-    pub fn encode(&self, values: &[(usize, f64)]) -> Result<Payload, EncodeError> {
+    /// Encodes `values` into a zeroed payload of the message's length, each value
+    /// turned into raw bits by `to_bits`.
+    #[inline]
+    fn encode_with<T: Copy>(
+        &self,
+        values: &[(usize, T)],
+        to_bits: impl Fn(&SignalPlan, T) -> Result<u64, EncodeError>,
+    ) -> Result<Payload, EncodeError> {
         let mut padded = [0u8; PADDED];
         for &(index, value) in values {
             let s = self.check_index(index)?;
-            s.layout
-                .write_window(&mut padded, s.physical_to_bits(value)?);
+            s.layout.write_window(&mut padded, to_bits(s, value)?);
         }
         self.check_mux(values, |k| {
             let (i, v) = values[k];
-            self.signals[i].physical_to_bits(v)
+            to_bits(&self.signals[i], v)
         })?;
         Ok(self.finish(&padded))
     }
 
+    /// Encodes physical values given by signal index into a zeroed payload of the
+    /// message's length. Signals not given are raw 0. Allocation-free unless it fails.
+    pub fn encode(&self, values: &[(usize, f64)]) -> Result<Payload, EncodeError> {
+        self.encode_with(values, SignalPlan::physical_to_bits)
+    }
+
     /// Encodes raw values given by signal index, like [`encode`](Self::encode).
     pub fn encode_raw(&self, values: &[(usize, RawValue)]) -> Result<Payload, EncodeError> {
-        let mut padded = [0u8; PADDED];
-        for &(index, raw) in values {
-            let s = self.check_index(index)?;
-            s.layout.write_window(&mut padded, s.raw_to_bits(raw)?);
-        }
-        self.check_mux(values, |k| {
-            let (i, v) = values[k];
-            self.signals[i].raw_to_bits(v)
-        })?;
-        Ok(self.finish(&padded))
+        self.encode_with(values, SignalPlan::raw_to_bits)
     }
 
     /// Encodes physical values given by signal name (allocates; for tools, not loops).
