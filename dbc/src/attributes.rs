@@ -161,6 +161,11 @@ fn cycle_time<L: Lookup>(lookup: &L, id: MessageId) -> Option<u32> {
     }
 }
 
+fn e2e_data_id<L: Lookup>(lookup: &L, id: MessageId) -> Option<u16> {
+    let value = number(lookup, "E2EDataID", &AttributeTarget::Message(id))?;
+    (value.fract() == 0.0 && (0.0..=65535.0).contains(&value)).then_some(value as u16)
+}
+
 fn frame_format<L: Lookup>(lookup: &L, id: MessageId) -> FrameFormat {
     let format = text(lookup, "VFrameFormat", &AttributeTarget::Message(id))
         .and_then(|name| FrameFormat::from_dbc_name(&name))
@@ -217,6 +222,14 @@ macro_rules! typed_accessors {
                 "GenSigStartValue",
                 &AttributeTarget::Signal(id, signal.to_string()),
             )
+        }
+
+        /// `E2EDataID` of a message: the data id its E2E checksum covers (assigned, else
+        /// the `BA_DEF_DEF_` default, read as [`attribute_number`](Self::attribute_number)
+        /// reads it). `None` when there is none or it is not a whole number in
+        /// 0..=65535 (negative, too large, a fraction, not a number).
+        pub fn e2e_data_id(&self, id: MessageId) -> Option<u16> {
+            e2e_data_id(self, id)
         }
 
         /// The frame format from `VFrameFormat` (assigned or default); without it,

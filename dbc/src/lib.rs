@@ -9,8 +9,8 @@
 //! - [`write()`] turns a model back into DBC text that parses to an equal model.
 //! - Typed attribute access lives on [`Dbc`]: [`Dbc::attribute_value`] (with
 //!   `BA_DEF_DEF_` defaults), [`Dbc::message_cycle_time`], [`Dbc::message_send_type`],
-//!   [`Dbc::signal_start_value`], [`Dbc::frame_format`], [`Dbc::baudrate`],
-//!   [`Dbc::message_senders`], [`Dbc::signal_receivers`].
+//!   [`Dbc::signal_start_value`], [`Dbc::frame_format`], [`Dbc::e2e_data_id`],
+//!   [`Dbc::baudrate`], [`Dbc::message_senders`], [`Dbc::signal_receivers`].
 //!
 //! # Tolerance
 //!

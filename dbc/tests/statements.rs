@@ -669,6 +669,51 @@ BA_ \"VFrameFormat\" BO_ 2 1;
 }
 
 #[test]
+fn e2e_data_id_is_a_whole_number_in_16_bits() {
+    let text = "BO_ 1 Given: 8 A
+BO_ 2 Default: 8 A
+BO_ 3 Negative: 8 A
+BO_ 4 TooLarge: 8 A
+BO_ 5 Fraction: 8 A
+BO_ 6 Float: 8 A
+BO_ 7 Repeated: 8 A
+BO_ 8 Text: 8 A
+BO_ 9 Largest: 8 A
+BA_DEF_ BO_ \"E2EDataID\" INT 0 65535;
+BA_DEF_DEF_ \"E2EDataID\" 7;
+BA_ \"E2EDataID\" BO_ 1 304;
+BA_ \"E2EDataID\" BO_ 3 -1;
+BA_ \"E2EDataID\" BO_ 4 65536;
+BA_ \"E2EDataID\" BO_ 5 304.5;
+BA_ \"E2EDataID\" BO_ 6 304.0;
+BA_ \"E2EDataID\" BO_ 7 1;
+BA_ \"E2EDataID\" BO_ 7 2;
+BA_ \"E2EDataID\" BO_ 8 \"12\";
+BA_ \"E2EDataID\" BO_ 9 65535;
+";
+    let dbc = parse_clean(text);
+    let index = dbc.attribute_index();
+    let expected = [
+        (1, Some(304)),
+        (2, Some(7)),
+        (3, None),
+        (4, None),
+        (5, None),
+        (6, Some(304)),
+        (7, Some(2)),
+        (8, Some(12)),
+        (9, Some(65535)),
+    ];
+    for (id, data_id) in expected {
+        assert_eq!(dbc.e2e_data_id(MessageId(id)), data_id, "message {id}");
+        assert_eq!(index.e2e_data_id(MessageId(id)), data_id, "message {id}");
+    }
+    // Without a default, a message without the attribute has none.
+    let dbc = parse_clean("BO_ 1 M: 8 A\nBA_DEF_ BO_ \"E2EDataID\" INT 0 65535;\n");
+    assert_eq!(dbc.e2e_data_id(MessageId(1)), None);
+}
+
+#[test]
 fn old_ev_data_spelling_is_read() {
     let dbc =
         parse_clean("EV_ E: 0 [0|1] \"\" 0 1 DUMMY_NODE_VECTOR0 Vector__XXX;\nEV_DATA_ E: 2;\n");

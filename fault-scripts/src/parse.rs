@@ -11,7 +11,7 @@ use std::time::Duration;
 
 use can_port::CanFrame;
 use dbc::codec::{MessageCodec, RawValue};
-use dbc::{AttributeTarget, AttributeValue, ByteOrder, Dbc, Message, ValueType};
+use dbc::{ByteOrder, Dbc, Message, ValueType};
 use toml::Spanned;
 use toml::de::{DeTable, DeValue};
 
@@ -1164,7 +1164,7 @@ impl<'s> Ctx<'s> {
                 Some(self.integer_in("data_id", v, 0, max)? as u16)
             }
             None => message
-                .and_then(|m| self.e2e_data_id(m))
+                .and_then(|m| self.dbc?.e2e_data_id(m.id))
                 .filter(|&id| kind != ChecksumKind::Crc8H2f || id <= 0xFF),
         };
         Ok((
@@ -1175,21 +1175,6 @@ impl<'s> Ctx<'s> {
             },
             implied,
         ))
-    }
-
-    /// The `E2EDataID` attribute of a message, when the DBC sets one.
-    fn e2e_data_id(&self, m: &Message) -> Option<u16> {
-        self.dbc?
-            .attributes
-            .iter()
-            .find_map(|a| match (&a.target, &a.value) {
-                (AttributeTarget::Message(id), AttributeValue::Integer(v))
-                    if a.name == "E2EDataID" && *id == m.id =>
-                {
-                    u16::try_from(*v).ok()
-                }
-                _ => None,
-            })
     }
 
     fn injection(&self, t: &mut Table<'_, '_>, av: &Value<'_>, name: &str) -> Res<Injection> {

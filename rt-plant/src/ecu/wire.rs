@@ -11,7 +11,7 @@
 use can_port::CanFrame;
 use can_port::e2e::{AliveCounter, ChecksumKind, e2e_checksum};
 use dbc::codec::MessageCodec;
-use dbc::model::{AttributeTarget, Dbc, MessageId};
+use dbc::model::{Dbc, MessageId};
 
 /// Most data signals a [`MessagePlan`] carries.
 pub const MAX_SIGNALS: usize = 8;
@@ -170,10 +170,7 @@ impl MessagePlan {
                 if byte >= m.size as usize {
                     return Err(layout(name, "checksum byte beyond the message".into()));
                 }
-                let data_id = dbc
-                    .attribute_number("E2EDataID", &AttributeTarget::Message(m.id))
-                    .filter(|v| v.is_finite() && *v >= 0.0 && *v <= 65535.0)
-                    .map_or(0, |v| v as u16);
+                let data_id = dbc.e2e_data_id(m.id).unwrap_or(0);
                 Some((byte, data_id))
             }
             None => None,

@@ -13,7 +13,7 @@ use std::time::Duration;
 
 use can_port::e2e::{AliveCounter, ChecksumKind};
 use dbc::codec::MessageCodec;
-use dbc::{AttributeTarget, ByteOrder, Dbc, Message, Signal, ValueType};
+use dbc::{ByteOrder, Dbc, Message, Signal, ValueType};
 use serde::Deserialize;
 use toml::Spanned;
 
@@ -785,10 +785,7 @@ fn checksum(
             u16::try_from(*d.get_ref())
                 .map_err(|_| cx.err(d.span(), "data_id must be 0..=65535"))?,
         ),
-        None => dbc
-            .attribute_number("E2EDataID", &AttributeTarget::Message(message.id))
-            .filter(|v| v.is_finite() && (0.0..=65535.0).contains(v))
-            .map(|v| v as u16),
+        None => dbc.e2e_data_id(message.id),
     };
     Ok(Checksum {
         signal: index,
