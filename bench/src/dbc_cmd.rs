@@ -367,21 +367,6 @@ fn encode(dbc_path: &Path, message_name: &str, assignments: &[String]) -> anyhow
     Ok(ExitCode::SUCCESS)
 }
 
-/// Payload bit numbers (8 × byte + bit) a signal covers.
-fn signal_bits(signal: &Signal) -> Vec<u32> {
-    let mut bits = Vec::new();
-    let mut pos = signal.start_bit;
-    for _ in 0..signal.size.min(512) {
-        bits.push(pos);
-        pos = match signal.byte_order {
-            ByteOrder::LittleEndian => pos + 1,
-            ByteOrder::BigEndian if pos.is_multiple_of(8) => pos + 15,
-            ByteOrder::BigEndian => pos - 1,
-        };
-    }
-    bits
-}
-
 fn mux_role(signal: &Signal) -> String {
     let own = match signal.multiplexing {
         Multiplexing::None => String::new(),
@@ -506,9 +491,8 @@ fn write_grid(out: &mut impl Write, message: &Message) -> io::Result<()> {
     let mut owner: Vec<Option<usize>> = vec![None; bytes * 8];
     let mut shared = vec![false; bytes * 8];
     for (i, s) in message.signals.iter().enumerate() {
-        for b in signal_bits(s) {
-            let b = b as usize;
-            if b < owner.len() {
+        for span in s.bit_spans().take_while(|span| span.byte < bytes) {
+            for b in span.bits() {
                 if owner[b].is_some() {
                     shared[b] = true;
                 } else {

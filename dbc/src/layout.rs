@@ -10,53 +10,132 @@ pub(crate) const INDEPENDENT_SIGNALS_MESSAGE: &str = "VECTOR__INDEPENDENT_SIG_MS
 /// Largest CAN FD payload, in bits.
 const MAX_PAYLOAD_BITS: usize = 64 * 8;
 
-/// The payload bits a signal covers as a mask over the largest CAN FD payload, in
-/// DBC numbering (bit `8*byte + n`, `n` counted from the least significant bit of
-/// the byte), and whether any bit falls at or past `payload_bits`.
-///
-/// Works a byte at a time: a signal touches at most 9 bytes, and within each byte
-/// its bits are contiguous in both byte orders.
-pub(crate) fn signal_mask(signal: &Signal, payload_bits: usize) -> ([u64; 8], bool) {
-    let mut mask = [0u64; 8];
-    let mut outside = false;
-    let mut remaining = signal.size.min(64) as usize;
-    let start = signal.start_bit as usize;
-    let mut byte = start / 8;
-    // Bits of the current byte still to take: Intel from `low` upwards, Motorola
-    // from `high` downwards.
-    let mut low = start % 8;
-    let mut high = start % 8;
-    while remaining > 0 {
-        let (lo, hi) = match signal.byte_order {
+/// One payload byte's share of a signal: bits `low..high` of byte `byte`, counted from
+/// the least significant bit of the byte. In DBC numbering these are the payload bits
+/// `8 * byte + low .. 8 * byte + high` ([`BitSpan::bits`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BitSpan {
+    /// Index of the payload byte.
+    pub byte: usize,
+    /// Lowest bit of the byte the signal covers (0..=7).
+    pub low: u8,
+    /// One past the highest bit of the byte the signal covers (1..=8).
+    pub high: u8,
+}
+
+impl BitSpan {
+    /// The payload bit numbers (`8 * byte + n`) of the span, lowest first.
+    pub fn bits(self) -> std::ops::Range<usize> {
+        let base = self.byte.saturating_mul(8);
+        base.saturating_add(usize::from(self.low))..base.saturating_add(usize::from(self.high))
+    }
+}
+
+/// The bytes a signal's bits lie in, one [`BitSpan`] per byte, in payload order:
+/// the walk over a signal's bits, a byte at a time. Made by [`bit_spans`] or
+/// [`Signal::bit_spans`].
+#[derive(Debug, Clone)]
+pub struct BitSpans {
+    byte: usize,
+    /// Bit of `byte` the walk enters at: the lowest for Intel, the highest for Motorola.
+    entry: usize,
+    remaining: u32,
+    order: ByteOrder,
+}
+
+impl Iterator for BitSpans {
+    type Item = BitSpan;
+
+    fn next(&mut self) -> Option<BitSpan> {
+        if self.remaining == 0 {
+            return None;
+        }
+        // Within a byte a signal's bits are contiguous in both byte orders.
+        let (low, high) = match self.order {
             ByteOrder::LittleEndian => {
-                let take = remaining.min(8 - low);
-                let range = (low, low + take);
-                low = 0;
-                remaining -= take;
+                let take = (self.remaining as usize).min(8 - self.entry);
+                let range = (self.entry, self.entry + take);
+                self.entry = 0;
                 range
             }
             ByteOrder::BigEndian => {
-                let take = remaining.min(high + 1);
-                let range = (high + 1 - take, high + 1);
-                high = 7;
-                remaining -= take;
+                let take = (self.remaining as usize).min(self.entry + 1);
+                let range = (self.entry + 1 - take, self.entry + 1);
+                self.entry = 7;
                 range
             }
         };
-        // Bits [8*byte + lo, 8*byte + hi) of the payload.
-        let first = byte.saturating_mul(8).saturating_add(lo);
-        let end = byte.saturating_mul(8).saturating_add(hi);
-        if end > payload_bits {
+        self.remaining -= (high - low) as u32;
+        let span = BitSpan {
+            byte: self.byte,
+            low: low as u8,
+            high: high as u8,
+        };
+        self.byte = self.byte.saturating_add(1);
+        Some(span)
+    }
+}
+
+/// Where the `size` bits of a signal starting at DBC `start_bit` lie: Intel
+/// ([`ByteOrder::LittleEndian`]) counts up from the start bit, its least significant
+/// bit; Motorola ([`ByteOrder::BigEndian`]) counts down from the start bit, its most
+/// significant bit, and goes on at bit 7 of the next byte (DBC's sawtooth numbering).
+///
+/// The length is not capped (a signal the parser warns is longer than 64 bits walks
+/// all its bits) and bytes only increase, so `take_while(|s| s.byte < len)` stops at
+/// the end of a payload of `len` bytes. Huge start bits do not wrap around.
+///
+/// ```
+/// use dbc::{BitSpan, ByteOrder, bit_spans};
+/// // Motorola, start bit 3, 8 bits: the low nibble of byte 0, then the high nibble
+/// // of byte 1.
+/// let spans: Vec<BitSpan> = bit_spans(3, 8, ByteOrder::BigEndian).collect();
+/// assert_eq!(spans, [
+///     BitSpan { byte: 0, low: 0, high: 4 },
+///     BitSpan { byte: 1, low: 4, high: 8 },
+/// ]);
+/// // Intel, start bit 12, 8 bits: payload bits 12 to 19.
+/// let bits: Vec<usize> = bit_spans(12, 8, ByteOrder::LittleEndian)
+///     .flat_map(BitSpan::bits)
+///     .collect();
+/// assert_eq!(bits, (12..20).collect::<Vec<_>>());
+/// ```
+pub fn bit_spans(start_bit: u32, size: u32, byte_order: ByteOrder) -> BitSpans {
+    BitSpans {
+        byte: start_bit as usize / 8,
+        entry: start_bit as usize % 8,
+        remaining: size,
+        order: byte_order,
+    }
+}
+
+impl Signal {
+    /// The bytes this signal's bits lie in: [`bit_spans`] of its start bit, length and
+    /// byte order.
+    pub fn bit_spans(&self) -> BitSpans {
+        bit_spans(self.start_bit, self.size, self.byte_order)
+    }
+}
+
+/// The payload bits a signal covers as a mask over the largest CAN FD payload, in
+/// DBC numbering (bit `8*byte + n`, `n` counted from the least significant bit of
+/// the byte), and whether any bit falls at or past `payload_bits`. Only the first 64
+/// bits of a longer (invalid) signal count.
+pub(crate) fn signal_mask(signal: &Signal, payload_bits: usize) -> ([u64; 8], bool) {
+    let mut mask = [0u64; 8];
+    let mut outside = false;
+    for span in bit_spans(signal.start_bit, signal.size.min(64), signal.byte_order) {
+        let bits = span.bits();
+        if bits.end > payload_bits {
             outside = true;
         }
-        if first < MAX_PAYLOAD_BITS {
-            let bits = (((1u16 << (hi - lo)) - 1) as u64) << (first % 64);
-            if let Some(word) = mask.get_mut(first / 64) {
+        if bits.start < MAX_PAYLOAD_BITS {
+            let word_bits = ((1u64 << (span.high - span.low)) - 1) << (bits.start % 64);
+            if let Some(word) = mask.get_mut(bits.start / 64) {
                 // The bits of one byte never straddle two words (64 is a multiple of 8).
-                *word |= bits;
+                *word |= word_bits;
             }
         }
-        byte = byte.saturating_add(1);
     }
     (mask, outside)
 }
@@ -232,11 +311,12 @@ mod tests {
     use super::*;
     use crate::model::ValueType;
 
-    /// The bits a signal covers, walked one at a time: the definition the mask must match.
+    /// The bits a signal covers, walked one at a time: the definition the spans and the
+    /// mask must match.
     fn walked_bits(start_bit: u32, size: u32, order: ByteOrder) -> Vec<usize> {
         let mut bits = Vec::new();
         let mut bit = start_bit as usize;
-        for _ in 0..size.min(64) {
+        for _ in 0..size {
             bits.push(bit);
             bit = match order {
                 ByteOrder::LittleEndian => bit + 1,
@@ -276,7 +356,7 @@ mod tests {
                         let payload_bits = payload_bytes * 8;
                         let (mask, outside) =
                             signal_mask(&signal(start, size, order), payload_bits);
-                        let walked = walked_bits(start, size, order);
+                        let walked = walked_bits(start, size.min(64), order);
                         let mut expected = [0u64; 8];
                         for &b in &walked {
                             if b < 512 {
@@ -292,6 +372,43 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    #[test]
+    fn spans_match_the_bit_walk_for_every_layout() {
+        for order in [ByteOrder::LittleEndian, ByteOrder::BigEndian] {
+            for start in 0..530u32 {
+                for size in 0..=130u32 {
+                    let spans: Vec<BitSpan> = bit_spans(start, size, order).collect();
+                    let mut walked = walked_bits(start, size, order);
+                    walked.sort_unstable();
+                    let bits: Vec<usize> = spans.iter().flat_map(|s| s.bits()).collect();
+                    assert_eq!(bits, walked, "{order:?} {start}|{size}");
+                    // One span per byte, bytes in increasing order, none empty.
+                    assert!(spans.windows(2).all(|w| w[1].byte == w[0].byte + 1));
+                    assert!(spans.iter().all(|s| s.low < s.high && s.high <= 8));
+                }
+            }
+        }
+        let signal = signal(7, 16, ByteOrder::BigEndian);
+        assert!(
+            signal
+                .bit_spans()
+                .eq(bit_spans(7, 16, ByteOrder::BigEndian))
+        );
+    }
+
+    #[test]
+    fn huge_start_bits_do_not_wrap_the_spans() {
+        for order in [ByteOrder::LittleEndian, ByteOrder::BigEndian] {
+            let spans: Vec<BitSpan> = bit_spans(u32::MAX, 16, order).collect();
+            assert_eq!(spans.first().map(|s| s.byte), Some(u32::MAX as usize / 8));
+            assert!(
+                spans
+                    .iter()
+                    .all(|s| s.bits().start >= 8 * (u32::MAX as usize / 8))
+            );
         }
     }
 

@@ -7,6 +7,8 @@
 //!   odd about it as [`Diagnostic`] warnings; only text that cannot be read at all is
 //!   a [`ParseError`], which names file, line and column.
 //! - [`write()`] turns a model back into DBC text that parses to an equal model.
+//! - [`bit_spans`] / [`Signal::bit_spans`] walk a signal's bits (Intel or Motorola)
+//!   a payload byte at a time; the layout checks and `bench dbc dump` use it.
 //! - Typed attribute access lives on [`Dbc`]: [`Dbc::attribute_value`] (with
 //!   `BA_DEF_DEF_` defaults), [`Dbc::message_cycle_time`], [`Dbc::message_send_type`],
 //!   [`Dbc::signal_start_value`], [`Dbc::frame_format`], [`Dbc::e2e_data_id`],
@@ -46,6 +48,7 @@ use std::path::Path;
 
 pub use attributes::{AttributeIndex, FrameFormat};
 pub use diagnostics::{Diagnostic, LoadError, ParseError};
+pub use layout::{BitSpan, BitSpans, bit_spans};
 pub use model::*;
 pub use parser::Parsed;
 pub use writer::write;
