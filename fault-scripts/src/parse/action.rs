@@ -3,8 +3,6 @@
 
 use std::time::Duration;
 
-use dbc::{AttributeTarget, AttributeValue, Message};
-
 use std::ops::Range;
 
 use toml::de::DeValue;
@@ -411,7 +409,7 @@ impl<'s> Ctx<'s> {
                 Some(self.integer_in("data_id", v, 0, max)? as u16)
             }
             None => message
-                .and_then(|m| self.e2e_data_id(m))
+                .and_then(|m| self.dbc?.e2e_data_id(m.id))
                 .filter(|&id| kind != ChecksumKind::Crc8H2f || id <= 0xFF),
         };
         Ok((
@@ -422,20 +420,5 @@ impl<'s> Ctx<'s> {
             },
             implied,
         ))
-    }
-
-    /// The `E2EDataID` attribute of a message, when the DBC sets one.
-    pub(super) fn e2e_data_id(&self, m: &Message) -> Option<u16> {
-        self.dbc?
-            .attributes
-            .iter()
-            .find_map(|a| match (&a.target, &a.value) {
-                (AttributeTarget::Message(id), AttributeValue::Integer(v))
-                    if a.name == "E2EDataID" && *id == m.id =>
-                {
-                    u16::try_from(*v).ok()
-                }
-                _ => None,
-            })
     }
 }
