@@ -12,8 +12,11 @@
 //! used.
 //!
 //! The plant runs at a 5 ms period here (the emulated guest's wake-up latency makes
-//! 1 ms miss periods; see `integration_tests::vcan::PERIOD_US`), so the in-process
-//! run uses the same steps. Built only with the `vcan-tests` feature; runs in
+//! 1 ms miss periods; see `integration_tests::vcan::PERIOD_US`). The in-process run is
+//! the rig as shipped, at 1 ms: its gateway forwards once per plant period, so at 5 ms
+//! each of the two hops (sensors to VDC, request to brakes) would add 5 ms that one
+//! bus on vcan does not have; at 1 ms they add 2 ms in all, and the 5 ms integration
+//! step of the vcan plant changes the indicators far less than the 5 % tolerance. Built only with the `vcan-tests` feature; runs in
 //! deploy/vcan-vm.
 
 use std::path::Path;
@@ -208,13 +211,12 @@ fn run_and_compare(attempt: usize) -> Result<(), f64> {
     }
 
     let params = VehicleParams::default();
-    let mut maneuver = Maneuver::default_step_steer();
+    let maneuver = Maneuver::default_step_steer();
     let on_can = replay(
         &plant_out.join("trace.csv"),
         &params,
         maneuver.initial_speed_kmh / 3.6,
     );
-    maneuver.step_s = period_s();
     let ecus = Ecus {
         vdc: Some(VdcParams::default()),
         // The rig's plant applies the VDC's requests as they come (no ABS there).

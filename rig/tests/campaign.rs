@@ -1,17 +1,18 @@
-//! `bench campaign`, run as the binary on small grids.
+//! The campaign engine in-process (`rig::campaign`), on small grids.
 //!
 //! The C1 cut (YRS_Data and SAS_Data dropped B2->B1) on 3 start times inside the step
 //! steer's ramp (1.0, 1.05, 1.1 s; the steer starts at 1.0 s) x 4 durations (0.01,
 //! 0.04, 0.07, 0.1 s):
-//! - The fault-free row has the indicators `bench run --sim` prints in summary.json.
+//! - The fault-free row has the indicators `bench run --sim` reports.
 //! - At every start the 0.1 s cut deviates more (largest loss over the four
 //!   indicators) than the 0.01 s one; no 0.01 s cut raises a warning, some 0.1 s does.
-//! - `--threads 1` and `--threads 2` write the same bytes in every file (summary.json
-//!   but for its timing and thread count).
+//! - 1 and 2 worker threads write the same bytes in every file (summary.json but for
+//!   its timing and thread count).
 //! - Each loss map has one cell per grid point, holding that fault's loss in
 //!   results.csv; each SVG heatmap is well-formed XML with one classed cell per point.
-//! - The terminal names the worst faults (largest loss first) and the survivors.
-//! - `--limit` runs only the first faults.
+//! - The report names the worst faults (largest loss first) and the survivors.
+//! - A limit runs only the first faults; progress is reported run by run.
+//! - A stop request keeps the finished runs in fault order, marked partial.
 //!
 //! Other actions through the same template:
 //! - A third swept axis (every_nth) is folded into each map cell by its worst loss.
@@ -20,27 +21,31 @@
 //! - A frozen YRS alive counter: nothing is dropped, the VDC rejects the frames.
 //! - A yaw-rate offset (with an extra fault repairing the checksum) of 0 changes nothing;
 //!   10 deg/s changes the run and is accepted; without the repair the VDC rejects it.
-//!
-//! Errors and interruption:
-//! - Ctrl-C (SIGINT) writes the finished runs in fault order, marked partial, exit 130.
 //! - An unknown key, an unknown message, a bad step, a bad action parameter (in the
 //!   template or swept by the grid) fail with file:line:col.
-//! - The progress line shows only when asked for (stderr is not a terminal here).
-//! - A closed stdout (EPIPE) loses the printed tables, not the files, and exits 0.
 //!
-//! Shards (`--shard K/N`, `--merge DIR...`):
+//! Shards:
 //! - Shards 0/2 and 1/2 (and 0..2/3, given in any order) merge into the same bytes as
 //!   one run in every file (summary.json but for its timing); each shard holds only
 //!   its faults, in fault order, and its summary names the shard, hash and fault count.
 //! - A missing shard is an error naming the missing faults; a shard given twice names
 //!   the faults present twice; nothing is written then.
 //! - Shards of two campaign files refuse to merge, and so does an edited row.
-//! - Bad `--shard` specs and conflicting options are refused by the argument parser.
+//!
+//! What only the command line does (arguments, exit statuses, signals, the progress
+//! line, stdout) is tested in bench/tests/campaign_cli.rs.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
-use serde_json::Value;
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use common::*;
+use fault_scripts::Script;
+use rig::RigSetup;
+use rig::campaign::CampaignRun;
+use rig::campaign::shard::{self, ShardSpec};
+use rig::run::Mode;
 
 const SMALL: &str = r#"name = "test_small"
 maneuver = "iso7401_step"
@@ -59,262 +64,49 @@ duration = { from = 0.01, to = 0.1, step = 0.03 }
 max_sideslip = { warning_pct = 5.0, error_pct = 20.0 }
 "#;
 
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("bench_campaign_{}_{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    dir
+/// Loads, runs (on `threads`, `shard` of the campaign) and writes the campaign `file`
+/// into `out`; returns what the terminal shows.
+fn run_campaign(file: &str, out: &Path, threads: usize, shard: Option<ShardSpec>) -> String {
+    let text = std::fs::read_to_string(file).expect("campaign file");
+    let run = CampaignRun::load(text, file.to_string()).unwrap_or_else(|e| panic!("{e}"));
+    let o = run
+        .run(threads, shard, &AtomicBool::new(false), &mut |_, _| {})
+        .unwrap_or_else(|e| panic!("{e}"))
+        .expect("not stopped");
+    o.write_files(out).unwrap_or_else(|e| panic!("{e}"));
+    o.text()
 }
 
-fn bench(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_bench"))
-        .args(args)
-        .output()
-        .expect("run bench")
+/// The error loading the campaign `file` gives.
+fn load_error(file: &str) -> String {
+    let text = std::fs::read_to_string(file).expect("campaign file");
+    match CampaignRun::load(text, file.to_string()) {
+        Ok(_) => panic!("accepted:\n{file}"),
+        Err(e) => e.to_string(),
+    }
 }
 
-fn ok(args: &[&str]) -> Output {
-    let out = bench(args);
-    assert!(
-        out.status.success(),
-        "bench {args:?} failed:\n{}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
-
-fn write_campaign(dir: &Path, text: &str) -> String {
-    let path = dir.join("campaign.toml");
-    std::fs::write(&path, text).expect("write campaign");
-    path.display().to_string()
-}
-
-/// results.csv as rows of column name -> text.
-fn read_rows(dir: &Path) -> (String, Vec<Vec<(String, String)>>) {
-    let text = std::fs::read_to_string(dir.join("results.csv")).expect("results.csv");
-    let mut lines = text.lines();
-    let header: Vec<String> = lines
-        .next()
-        .expect("header")
-        .split(',')
-        .map(str::to_string)
-        .collect();
-    let rows = lines
-        .map(|l| {
-            let cells: Vec<&str> = l.split(',').collect();
-            assert_eq!(cells.len(), header.len(), "ragged row: {l}");
-            header
-                .iter()
-                .cloned()
-                .zip(cells.iter().map(|c| c.to_string()))
-                .collect()
-        })
-        .collect();
-    (text, rows)
-}
-
-fn cell<'a>(row: &'a [(String, String)], key: &str) -> &'a str {
-    row.iter()
-        .find(|(k, _)| k == key)
-        .map(|(_, v)| v.as_str())
-        .unwrap_or_else(|| panic!("no column {key}"))
-}
-
-fn num(row: &[(String, String)], key: &str) -> f64 {
-    let v = cell(row, key);
-    v.parse()
-        .unwrap_or_else(|e| panic!("column {key} = {v:?} is not a number: {e}"))
-}
-
-const LOSS_COLUMNS: [&str; 4] = [
-    "max_yaw_rate_loss_pct",
-    "max_sideslip_loss_pct",
-    "min_sideslip_loss_pct",
-    "max_lateral_acceleration_loss_pct",
-];
-
-fn largest_loss(row: &[(String, String)]) -> f64 {
-    LOSS_COLUMNS
+/// Runs shard `spec` of `campaign` into a folder of `root` for each spec; returns the
+/// folders.
+fn run_shards(campaign: &str, root: &Path, tag: &str, specs: &[&str]) -> Vec<String> {
+    specs
         .iter()
-        .map(|k| num(row, k).abs())
-        .fold(0.0, f64::max)
-}
-
-/// Every output file but summary.json, by name.
-fn output_files(dir: &Path) -> Vec<(String, Vec<u8>)> {
-    let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
-        .expect("out dir")
-        .map(|e| e.expect("dir entry").path())
-        .filter(|p| p.file_name().is_some_and(|n| n != "summary.json"))
-        .map(|p| {
-            (
-                p.file_name().unwrap().to_string_lossy().into_owned(),
-                std::fs::read(&p).expect("read output"),
-            )
+        .map(|spec| {
+            let dir = root.join(format!("{tag}_{}", spec.replace('/', "of")));
+            let spec = shard::parse_spec(spec).expect("a shard spec");
+            run_campaign(campaign, &dir, 2, Some(spec));
+            dir.display().to_string()
         })
-        .collect();
-    files.sort();
-    files
+        .collect()
 }
 
-/// summary.json without what may differ between equal runs (timing, thread count).
-fn summary_without_timing(dir: &Path) -> Value {
-    let mut v: Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.join("summary.json")).expect("summary.json"),
-    )
-    .expect("JSON");
-    for key in ["wall_time_s", "runs_per_s", "threads"] {
-        v.as_object_mut().expect("object").remove(key);
-    }
-    v
-}
-
-/// A loss map CSV: (x values, y values, cells[y][x]).
-type Matrix = (Vec<String>, Vec<String>, Vec<Vec<Option<f64>>>);
-
-fn read_map(path: &Path) -> Matrix {
-    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{path:?}: {e}"));
-    let mut lines = text.lines();
-    let header: Vec<String> = lines
-        .next()
-        .expect("map header")
-        .split(',')
-        .map(str::to_string)
-        .collect();
-    let xs = header[1..].to_vec();
-    let mut ys = Vec::new();
-    let mut cells = Vec::new();
-    for l in lines {
-        let c: Vec<&str> = l.split(',').collect();
-        assert_eq!(c.len(), header.len(), "ragged map row: {l}");
-        ys.push(c[0].to_string());
-        cells.push(
-            c[1..]
-                .iter()
-                .map(|v| (!v.is_empty()).then(|| v.parse::<f64>().expect("map cell")))
-                .collect(),
-        );
-    }
-    (xs, ys, cells)
-}
-
-/// Checks that `text` is one well-formed XML element (tags nest and close, attributes
-/// are quoted, `&` starts a known entity, no stray `<`); returns the element names seen.
-fn check_xml(text: &str) -> Vec<String> {
-    fn check_entities(s: &str, at: &str) {
-        let mut rest = s;
-        while let Some(i) = rest.find('&') {
-            let tail = &rest[i + 1..];
-            let end = tail
-                .find(';')
-                .unwrap_or_else(|| panic!("unterminated entity in {at}"));
-            let name = &tail[..end];
-            let known = ["amp", "lt", "gt", "quot", "apos"].contains(&name)
-                || name.strip_prefix('#').is_some_and(|n| {
-                    n.strip_prefix('x').map_or_else(
-                        || n.parse::<u32>().is_ok(),
-                        |h| u32::from_str_radix(h, 16).is_ok(),
-                    )
-                });
-            assert!(known, "unknown entity &{name}; in {at}");
-            rest = &tail[end + 1..];
-        }
-        assert!(!s.contains('<'), "stray '<' in {at}");
-    }
-    let mut stack: Vec<String> = Vec::new();
-    let mut names = Vec::new();
-    let mut rest = text.trim();
-    let mut roots = 0;
-    while !rest.is_empty() {
-        let Some(lt) = rest.find('<') else {
-            assert!(!stack.is_empty(), "text outside the root: {rest:.40}");
-            check_entities(rest, "text");
-            break;
-        };
-        let (content, tail) = rest.split_at(lt);
-        if !content.trim().is_empty() {
-            assert!(!stack.is_empty(), "text outside the root: {content:.40}");
-        }
-        check_entities(content, "text");
-        let gt = tail.find('>').expect("unclosed tag");
-        let tag = &tail[1..gt];
-        rest = &tail[gt + 1..];
-        if let Some(name) = tag.strip_prefix('/') {
-            let open = stack
-                .pop()
-                .unwrap_or_else(|| panic!("</{name}> without a start"));
-            assert_eq!(open, name.trim(), "</{name}> closes <{open}>");
-            continue;
-        }
-        let self_closing = tag.ends_with('/');
-        let body = tag.trim_end_matches('/');
-        let name_end = body.find(char::is_whitespace).unwrap_or(body.len());
-        let name = &body[..name_end];
-        assert!(
-            !name.is_empty()
-                && name
-                    .chars()
-                    .all(|c| c.is_ascii_alphanumeric() || "-_:.".contains(c)),
-            "bad element name {name:?}"
-        );
-        // Attributes: name="value" pairs, each name once.
-        let mut attrs = body[name_end..].trim();
-        let mut seen = Vec::new();
-        while !attrs.is_empty() {
-            let eq = attrs
-                .find('=')
-                .unwrap_or_else(|| panic!("attribute without value in <{name}>"));
-            let attr = attrs[..eq].trim();
-            assert!(
-                !attr.is_empty() && !attr.contains(char::is_whitespace),
-                "bad attribute {attr:?}"
-            );
-            assert!(!seen.contains(&attr), "attribute {attr} twice in <{name}>");
-            seen.push(attr);
-            let after = attrs[eq + 1..].trim_start();
-            let quote = after.chars().next().expect("attribute value");
-            assert!(
-                quote == '"' || quote == '\'',
-                "unquoted attribute {attr} in <{name}>"
-            );
-            let close = after[1..]
-                .find(quote)
-                .expect("unterminated attribute value");
-            check_entities(&after[1..1 + close], "an attribute");
-            attrs = after[close + 2..].trim_start();
-        }
-        if stack.is_empty() {
-            roots += 1;
-        }
-        names.push(name.to_string());
-        if !self_closing {
-            stack.push(name.to_string());
-        }
-    }
-    assert!(stack.is_empty(), "unclosed elements: {stack:?}");
-    assert_eq!(roots, 1, "one root element");
-    names
-}
-
-#[test]
-fn xml_checker_refuses_broken_xml() {
-    assert_eq!(
-        check_xml("<svg a=\"1\"><g><title>x &amp; y</title></g></svg>").len(),
-        3
-    );
-    for broken in [
-        "<svg><g></svg>",
-        "<svg a=1></svg>",
-        "<svg><title>a & b</title></svg>",
-        "<svg></svg><svg></svg>",
-        "<svg a=\"1\" a=\"2\"></svg>",
-    ] {
-        assert!(
-            std::panic::catch_unwind(|| check_xml(broken)).is_err(),
-            "accepted {broken}"
-        );
-    }
+/// Merges the shard folders into `out`; the report's text, or the error.
+fn merge(dirs: &[String], out: &Path) -> Result<String, String> {
+    let dirs: Vec<std::path::PathBuf> = dirs.iter().map(Into::into).collect();
+    let merged = shard::merge(&dirs).map_err(|e| e.to_string())?;
+    let o = merged.outcome();
+    o.write_files(out).map_err(|e| e.to_string())?;
+    Ok(o.text())
 }
 
 #[test]
@@ -323,43 +115,15 @@ fn small_campaign_reference_deviations_maps_and_thread_independence() {
     let file = write_campaign(&dir, SMALL);
     let out1 = dir.join("t1");
     let out2 = dir.join("t2");
-    let run1 = ok(&[
-        "campaign",
-        &file,
-        "--threads",
-        "1",
-        "--out",
-        out1.to_str().unwrap(),
-    ]);
-    let run2 = ok(&[
-        "campaign",
-        &file,
-        "--threads",
-        "2",
-        "--out",
-        out2.to_str().unwrap(),
-    ]);
-    let stdout = String::from_utf8_lossy(&run2.stdout).into_owned();
-    let without_timing = |s: &str| -> String {
-        s.lines()
-            .filter(|l| !l.starts_with("wall time") && !l.starts_with("files in"))
-            .collect::<Vec<_>>()
-            .join("\n")
-    };
+    let text1 = run_campaign(&file, &out1, 1, None);
+    let stdout = run_campaign(&file, &out2, 2, None);
     assert_eq!(
-        without_timing(&String::from_utf8_lossy(&run1.stdout)),
-        without_timing(&stdout),
-        "the printed tables differ between --threads 1 and 2"
+        text1, stdout,
+        "the printed tables differ between 1 and 2 threads"
     );
     assert!(
         stdout.contains("Table 1") && stdout.contains("Table 2"),
         "{stdout}"
-    );
-    // Not a terminal, no --progress: no progress line.
-    let stderr = String::from_utf8_lossy(&run2.stderr);
-    assert!(
-        !stderr.contains("runs/s"),
-        "progress without a terminal: {stderr}"
     );
 
     // Same bytes whatever the thread count.
@@ -390,13 +154,18 @@ fn small_campaign_reference_deviations_maps_and_thread_independence() {
     let (_, rows) = read_rows(&out1);
     assert_eq!(rows.len(), 1 + 12, "reference + 3 x 4 faults");
 
-    // The fault-free row against `bench run --sim`.
-    let run_dir = dir.join("run");
-    ok(&["run", "--sim", "--out", run_dir.to_str().unwrap()]);
-    let summary: Value = serde_json::from_str(
-        &std::fs::read_to_string(run_dir.join("summary.json")).expect("summary.json"),
+    // The fault-free row against `bench run --sim` (rig::run::run in virtual time).
+    let setup = RigSetup::default_rig(Some("iso7401_step")).unwrap();
+    let run = rig::run::run(
+        &setup,
+        &Script::empty(),
+        None,
+        0,
+        Mode::Sim,
+        &AtomicBool::new(false),
     )
-    .expect("JSON");
+    .unwrap();
+    let summary = run.summary_json().unwrap();
     let reference = &rows[0];
     assert_eq!(cell(reference, "fault"), "none");
     for (csv_key, json_key) in [
@@ -531,23 +300,20 @@ fn small_campaign_reference_deviations_maps_and_thread_independence() {
         "{stdout}"
     );
 
-    // --limit: the first faults only, same rows; --progress always shows progress.
+    // A limit runs the first faults only: the same rows.
     let out3 = dir.join("limit");
-    let limited_run = ok(&[
-        "campaign",
-        &file,
-        "--limit",
-        "5",
-        "--progress",
-        "always",
-        "--out",
-        out3.to_str().unwrap(),
-    ]);
-    let stderr = String::from_utf8_lossy(&limited_run.stderr);
-    assert!(
-        stderr.contains("5/5 runs") && stderr.contains("runs/s") && stderr.contains("ETA"),
-        "{stderr}"
-    );
+    let mut limited = CampaignRun::load(SMALL.to_string(), file.clone()).unwrap();
+    limited.limit(5);
+    let mut progress = Vec::new();
+    let o = limited
+        .run(1, None, &AtomicBool::new(false), &mut |done, total| {
+            progress.push((done, total))
+        })
+        .unwrap()
+        .expect("not stopped");
+    o.write_files(&out3).unwrap();
+    assert_eq!(progress.first(), Some(&(0, 5)));
+    assert_eq!(progress.last(), Some(&(5, 5)));
     let (_, limited) = read_rows(&out3);
     assert_eq!(limited.len(), 1 + 5);
     assert_eq!(limited[..], rows[..6]);
@@ -574,7 +340,7 @@ fn delay_campaign_loses_more_with_a_longer_delay() {
     let dir = temp_dir("delay");
     let file = write_campaign(&dir, DELAY);
     let out = dir.join("o");
-    ok(&["campaign", &file, "--out", out.to_str().unwrap()]);
+    run_campaign(&file, &out, 2, None);
     let (_, rows) = read_rows(&out);
     assert_eq!(rows.len(), 1 + 4);
     let faults = &rows[1..];
@@ -626,7 +392,7 @@ probability = [0.0, 0.5]
 "#;
     let file = write_campaign(&dir, loss);
     let out = dir.join("loss");
-    ok(&["campaign", &file, "--out", out.to_str().unwrap()]);
+    run_campaign(&file, &out, 2, None);
     let (_, rows) = read_rows(&out);
     assert_eq!(rows.len(), 1 + 2);
     let (reference, none, half) = (&rows[0], &rows[1], &rows[2]);
@@ -657,7 +423,7 @@ duration = [0.02, 0.2]
 "#;
     let file = write_campaign(&dir, freeze);
     let out = dir.join("freeze");
-    ok(&["campaign", &file, "--out", out.to_str().unwrap()]);
+    run_campaign(&file, &out, 2, None);
     let (_, rows) = read_rows(&out);
     assert_eq!(rows.len(), 1 + 2);
     let long = &rows[2];
@@ -675,13 +441,9 @@ fn bad_campaign_files_name_file_line_and_column() {
     let dir = temp_dir("bad");
     let fails = |text: &str| {
         let file = write_campaign(&dir, text);
-        let out = bench(&["campaign", &file, "--out", dir.join("o").to_str().unwrap()]);
-        assert!(!out.status.success(), "accepted:\n{text}");
-        assert!(!dir.join("o").exists(), "files written for a bad campaign");
-        let err = String::from_utf8_lossy(&out.stderr).into_owned();
-        // One `error: ` in front of the position, not a second one after it.
-        assert!(err.starts_with(&format!("error: {file}:")), "{err}");
-        assert_eq!(err.matches("error:").count(), 1, "{err}");
+        let err = load_error(&file);
+        assert!(err.starts_with(&format!("{file}:")), "{err}");
+        assert!(!err.contains("error:"), "{err}");
         (file, err)
     };
 
@@ -735,75 +497,6 @@ fn bad_campaign_files_name_file_line_and_column() {
 }
 
 #[test]
-fn ctrl_c_writes_the_finished_runs_marked_partial() {
-    use std::io::Read;
-    use std::process::Stdio;
-    let dir = temp_dir("interrupt");
-    let out = dir.join("o");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_bench"))
-        .args([
-            "campaign",
-            "--threads",
-            "1",
-            "--progress",
-            "always",
-            "--out",
-            out.to_str().unwrap(),
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start bench campaign");
-    // Wait for the first progress line (the fault-free run is done), then Ctrl-C.
-    let mut stderr = child.stderr.take().expect("stderr");
-    let mut seen = Vec::new();
-    let mut buf = [0u8; 256];
-    while !String::from_utf8_lossy(&seen).contains(" runs") {
-        let n = stderr.read(&mut buf).expect("read stderr");
-        assert!(
-            n > 0,
-            "bench ended before any progress: {}",
-            String::from_utf8_lossy(&seen)
-        );
-        seen.extend_from_slice(&buf[..n]);
-    }
-    let pid = i32::try_from(child.id()).expect("pid");
-    // SAFETY: signals the child this test started.
-    assert_eq!(unsafe { libc::kill(pid, libc::SIGINT) }, 0);
-    let mut rest = String::new();
-    stderr.read_to_string(&mut rest).expect("read stderr");
-    let status = child.wait().expect("wait");
-    assert_eq!(status.code(), Some(130), "stderr: {rest}");
-    assert!(rest.contains("partial"), "{rest}");
-    let summary: Value = serde_json::from_str(
-        &std::fs::read_to_string(out.join("summary.json")).expect("summary.json"),
-    )
-    .expect("JSON");
-    assert_eq!(summary["partial"], Value::Bool(true));
-    let run = summary["faults_run"].as_u64().expect("faults_run");
-    assert!(run < 1310, "all {run} faults ran despite Ctrl-C");
-    let (_, rows) = read_rows(&out);
-    assert_eq!(rows.len() as u64, 1 + run);
-    let indices: Vec<u64> = rows[1..].iter().map(|r| num(r, "fault") as u64).collect();
-    assert!(
-        indices.windows(2).all(|w| w[0] < w[1]),
-        "rows not in fault order"
-    );
-    // The maps hold the finished runs; the rest are marked not run.
-    let (xs, ys, cells) = read_map(&out.join("loss_map_max_yaw_rate.csv"));
-    assert_eq!((xs.len(), ys.len()), (131, 10));
-    let filled = cells.iter().flatten().filter(|c| c.is_some()).count() as u64;
-    assert_eq!(filled, run);
-    let svg = std::fs::read_to_string(out.join("loss_map_max_yaw_rate.svg")).unwrap();
-    check_xml(&svg);
-    assert_eq!(
-        svg.matches("class=\"cell not-run\"").count() as u64,
-        1310 - run
-    );
-    let _ = std::fs::remove_dir_all(&dir);
-}
-
-#[test]
 fn a_third_swept_axis_is_folded_into_each_map_cell_by_its_worst_loss() {
     let dir = temp_dir("fold");
     let text = SMALL
@@ -817,7 +510,7 @@ fn a_third_swept_axis_is_folded_into_each_map_cell_by_its_worst_loss() {
         );
     let file = write_campaign(&dir, &text);
     let out = dir.join("o");
-    ok(&["campaign", &file, "--out", out.to_str().unwrap()]);
+    run_campaign(&file, &out, 2, None);
     let (_, rows) = read_rows(&out);
     let faults = &rows[1..];
     assert_eq!(faults.len(), 2 * 2 * 2);
@@ -884,7 +577,7 @@ fn a_corrupted_yaw_rate_reaches_the_vdc_only_with_its_checksum_repaired() {
     let dir = temp_dir("offset");
     let file = write_campaign(&dir, YAW_OFFSET);
     let out = dir.join("repaired");
-    ok(&["campaign", &file, "--out", out.to_str().unwrap()]);
+    run_campaign(&file, &out, 2, None);
     let (_, rows) = read_rows(&out);
     assert_eq!(rows.len(), 1 + 2);
     let (zero, ten) = (&rows[1], &rows[2]);
@@ -911,7 +604,7 @@ fn a_corrupted_yaw_rate_reaches_the_vdc_only_with_its_checksum_repaired() {
     );
     let file = write_campaign(&dir, &unrepaired);
     let out = dir.join("broken");
-    ok(&["campaign", &file, "--out", out.to_str().unwrap()]);
+    run_campaign(&file, &out, 2, None);
     let (_, rows) = read_rows(&out);
     assert!(
         num(&rows[2], "vdc_degraded_steps") > 0.0,
@@ -922,69 +615,10 @@ fn a_corrupted_yaw_rate_reaches_the_vdc_only_with_its_checksum_repaired() {
     // An extra fault's mistake is located in its own table.
     let bad = YAW_OFFSET.replace("checksum = \"YRS_Checksum\"", "checksum = \"YRS_Chksum\"");
     let file = write_campaign(&dir, &bad);
-    let out = bench(&["campaign", &file]);
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = load_error(&file);
     assert!(err.contains(&format!("{file}:13:12:")), "{err}");
     assert!(err.contains("YRS_Chksum"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
-}
-
-#[test]
-fn a_closed_stdout_loses_the_tables_not_the_files() {
-    use std::process::Stdio;
-    let dir = temp_dir("pipe");
-    let file = write_campaign(&dir, DELAY);
-    let normal = dir.join("normal");
-    ok(&["campaign", &file, "--out", normal.to_str().unwrap()]);
-    let closed = dir.join("closed");
-    let (reader, writer) = std::io::pipe().expect("pipe");
-    drop(reader);
-    let out = Command::new(env!("CARGO_BIN_EXE_bench"))
-        .args(["campaign", &file, "--out", closed.to_str().unwrap()])
-        .stdout(writer)
-        .stderr(Stdio::piped())
-        .output()
-        .expect("run bench");
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
-    assert!(!stderr.contains("panicked"), "{stderr}");
-    assert_eq!(output_files(&normal), output_files(&closed));
-    let _ = std::fs::remove_dir_all(&dir);
-}
-
-/// Runs `bench campaign FILE --shard K/N --out DIR` for each spec; returns the dirs.
-fn run_shards(campaign: &str, root: &Path, tag: &str, specs: &[&str]) -> Vec<String> {
-    specs
-        .iter()
-        .map(|spec| {
-            let dir = root.join(format!("{tag}_{}", spec.replace('/', "of")));
-            let dir = dir.display().to_string();
-            ok(&[
-                "campaign",
-                campaign,
-                "--shard",
-                spec,
-                "--out",
-                &dir,
-                "--threads",
-                "2",
-            ]);
-            dir
-        })
-        .collect()
-}
-
-fn merge(dirs: &[String], out: &Path) -> Output {
-    let mut args = vec!["campaign", "--merge"];
-    args.extend(dirs.iter().map(String::as_str));
-    let out = out.display().to_string();
-    args.extend(["--out", &out]);
-    bench(&args)
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
 }
 
 #[test]
@@ -992,14 +626,7 @@ fn shards_merge_into_the_bytes_of_one_run() {
     let dir = temp_dir("shards_merge");
     let campaign = write_campaign(&dir, SMALL);
     let single = dir.join("single");
-    ok(&[
-        "campaign",
-        &campaign,
-        "--out",
-        &single.display().to_string(),
-        "--threads",
-        "1",
-    ]);
+    run_campaign(&campaign, &single, 1, None);
     let (single_csv, single_rows) = read_rows(&single);
     assert_eq!(single_rows.len(), 13, "12 faults and the fault-free run");
 
@@ -1045,8 +672,7 @@ fn shards_merge_into_the_bytes_of_one_run() {
     }
 
     let merged = dir.join("merged");
-    let out = merge(&halves, &merged);
-    assert!(out.status.success(), "merge failed: {}", stderr(&out));
+    let text = merge(&halves, &merged).expect("the halves merge");
     let single_files = output_files(&single);
     assert_eq!(single_files.len(), 10, "results, tables and 8 map files");
     let merged_files = output_files(&merged);
@@ -1062,16 +688,14 @@ fn shards_merge_into_the_bytes_of_one_run() {
         summary_without_timing(&merged),
         summary_without_timing(&single)
     );
-    // The terminal shows what tables.txt holds.
     let tables = std::fs::read_to_string(merged.join("tables.txt")).unwrap();
-    assert!(String::from_utf8_lossy(&out.stdout).starts_with(&tables));
+    assert_eq!(text, tables);
 
     // Three shards, named in another order, merge into the same bytes too.
     let mut thirds = run_shards(&campaign, &dir, "third", &["0/3", "1/3", "2/3"]);
     thirds.reverse();
     let merged3 = dir.join("merged3");
-    let out = merge(&thirds, &merged3);
-    assert!(out.status.success(), "merge failed: {}", stderr(&out));
+    merge(&thirds, &merged3).expect("the thirds merge");
     assert!(
         output_files(&merged3) == single_files,
         "3-shard merge differs"
@@ -1090,9 +714,7 @@ fn a_missing_or_repeated_shard_names_the_faults() {
     let shards = run_shards(&campaign, &dir, "s", &["0/2", "1/2"]);
     let merged = dir.join("merged");
 
-    let out = merge(&shards[..1], &merged);
-    assert!(!out.status.success(), "a missing shard must fail");
-    let err = stderr(&out);
+    let err = merge(&shards[..1], &merged).expect_err("a missing shard must fail");
     assert!(
         err.contains("6 of the 12 faults are in no shard: 1, 3, 5, 7, 9, 11"),
         "the missing faults are named: {err}"
@@ -1103,12 +725,11 @@ fn a_missing_or_repeated_shard_names_the_faults() {
     );
     assert!(!merged.exists(), "nothing is written");
 
-    let out = merge(
+    let err = merge(
         &[shards[0].clone(), shards[1].clone(), shards[1].clone()],
         &merged,
-    );
-    assert!(!out.status.success(), "a repeated shard must fail");
-    let err = stderr(&out);
+    )
+    .expect_err("a repeated shard must fail");
     assert!(
         err.contains("6 faults are in more than one shard: 1, 3, 5, 7, 9, 11"),
         "the repeated faults are named: {err}"
@@ -1129,9 +750,8 @@ fn shards_of_different_campaigns_or_edited_rows_refuse_to_merge() {
     std::fs::write(&other, &other_text).unwrap();
     let b = run_shards(&other.display().to_string(), &dir, "b", &["1/2"]);
     let merged = dir.join("merged");
-    let out = merge(&[a[0].clone(), b[0].clone()], &merged);
-    assert!(!out.status.success(), "different campaigns must not merge");
-    let err = stderr(&out);
+    let err = merge(&[a[0].clone(), b[0].clone()], &merged)
+        .expect_err("different campaigns must not merge");
     assert!(
         err.contains("different campaign files") && err.contains(&a[0]) && err.contains(&b[0]),
         "the error names both shards: {err}"
@@ -1148,9 +768,8 @@ fn shards_of_different_campaigns_or_edited_rows_refuse_to_merge() {
     cells[3] = (value * 1.5).to_string();
     lines[2] = cells.join(",");
     std::fs::write(&csv_path, lines.join("\n") + "\n").unwrap();
-    let out = merge(&[a[0].clone(), good[0].clone()], &merged);
-    assert!(!out.status.success(), "an edited row must not merge");
-    let err = stderr(&out);
+    let err =
+        merge(&[a[0].clone(), good[0].clone()], &merged).expect_err("an edited row must not merge");
     assert!(
         err.contains("results.csv:3:") && err.contains("is not what this campaign reports"),
         "the edited line is named: {err}"
@@ -1159,51 +778,47 @@ fn shards_of_different_campaigns_or_edited_rows_refuse_to_merge() {
 }
 
 #[test]
-fn bad_shard_specs_and_conflicting_options_are_refused() {
-    let dir = temp_dir("shards_bad_spec");
-    let campaign = write_campaign(&dir, SMALL);
-    let out_dir = dir.join("out").display().to_string();
-    for (spec, expected) in [
-        ("2/2", "K must be below N"),
-        ("5/3", "K must be below N"),
-        ("0/0", "N must be at least 1"),
-        ("1", "expected K/N"),
-        ("a/2", "not a whole number"),
-        ("1/-2", "not a whole number"),
-        ("", "expected K/N"),
-    ] {
-        let out = bench(&["campaign", &campaign, "--shard", spec, "--out", &out_dir]);
-        assert_eq!(
-            out.status.code(),
-            Some(2),
-            "--shard {spec:?} is a usage error"
-        );
-        let err = stderr(&out);
-        assert!(
-            err.contains(&format!("invalid value '{spec}' for '--shard <K/N>'"))
-                && err.contains(expected),
-            "--shard {spec:?}: {err}"
-        );
-    }
-    let out = bench(&["campaign", &campaign, "--shard", "0/2"]);
-    assert_eq!(out.status.code(), Some(2), "a shard needs --out");
-    assert!(stderr(&out).contains("--out <DIR>"), "{}", stderr(&out));
-    let out = bench(&["campaign", &campaign, "--merge", &out_dir]);
-    assert_eq!(out.status.code(), Some(2), "--merge takes no campaign file");
+fn a_stop_request_keeps_the_finished_runs_in_fault_order_marked_partial() {
+    let dir = temp_dir("stop");
+    let run = CampaignRun::default_campaign().unwrap();
+    let stop = AtomicBool::new(false);
+    // Stop once 20 faults have finished (after the fault-free run).
+    let o = run
+        .run(2, None, &stop, &mut |done, _| {
+            if done >= 20 {
+                stop.store(true, Ordering::Relaxed);
+            }
+        })
+        .unwrap()
+        .expect("the fault-free run finished");
+    assert!(o.partial);
+    let done = o.rows.len();
+    assert!((20..1310).contains(&done), "{done}");
+    o.write_files(&dir).unwrap();
+    let summary = summary_without_timing(&dir);
+    assert_eq!(summary["partial"], serde_json::Value::Bool(true));
+    assert_eq!(summary["faults_run"], done);
+    let (_, rows) = read_rows(&dir);
+    assert_eq!(rows.len(), 1 + done);
+    let indices: Vec<u64> = rows[1..].iter().map(|r| num(r, "fault") as u64).collect();
     assert!(
-        stderr(&out).contains("cannot be used with"),
-        "{}",
-        stderr(&out)
+        indices.windows(2).all(|w| w[0] < w[1]),
+        "rows not in fault order"
     );
-    // An unsharded run's directory is not a shard.
-    ok(&["campaign", &campaign, "--out", &out_dir, "--limit", "1"]);
-    let out = merge(std::slice::from_ref(&out_dir), &dir.join("merged"));
-    assert!(!out.status.success());
+    // The maps hold the finished runs; the rest are marked not run.
+    let (xs, ys, cells) = read_map(&dir.join("loss_map_max_yaw_rate.csv"));
+    assert_eq!((xs.len(), ys.len()), (131, 10));
+    let filled = cells.iter().flatten().filter(|c| c.is_some()).count();
+    assert_eq!(filled, done);
+    let svg = std::fs::read_to_string(dir.join("loss_map_max_yaw_rate.svg")).unwrap();
+    check_xml(&svg);
+    assert_eq!(svg.matches("class=\"cell not-run\"").count(), 1310 - done);
+    // Stopped before the fault-free run finished: nothing to report.
+    let stopped = AtomicBool::new(true);
     assert!(
-        stderr(&out).contains("not the output of `bench campaign --shard K/N`"),
-        "{}",
-        stderr(&out)
+        run.run(2, None, &stopped, &mut |_, _| {})
+            .unwrap()
+            .is_none()
     );
-    assert!(!Path::new(&out_dir).join("campaign.toml").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
