@@ -7,8 +7,9 @@
 //! - [`CanFrame`]: a `Copy` frame value (classic, remote, FD; standard or extended id).
 //! - [`CanPort`]: non-blocking receive ([`Received`] frames and [`BusEvent`]s with
 //!   timestamps) and a send that reports [`SendError::QueueFull`] instead of blocking.
-//! - Backends: [`SocketCanPort`] (Linux SocketCAN, real interfaces and vcan) and
-//!   [`SimBus`] / [`SimPort`] (virtual-time bus with arbitration and bit timing).
+//! - Backends: [`SocketCanPort`] (Linux SocketCAN, real interfaces and vcan),
+//!   [`SimBus`] / [`SimPort`] (virtual-time bus with arbitration and bit timing) and
+//!   [`LoopbackPort`] (frames as UDP datagrams on 127.0.0.1, for hosts without CAN).
 //! - [`Clock`]: [`WallClock`] (absolute `CLOCK_MONOTONIC` deadlines),
 //!   [`VirtualClock`] and [`SimClock`] (virtual time, the latter driving a [`SimBus`]).
 //!
@@ -21,14 +22,20 @@ pub mod candump;
 pub mod clock;
 pub mod e2e;
 pub mod frame;
+#[cfg(target_os = "linux")]
+pub mod loopback;
 pub mod port;
 pub mod sim;
 #[cfg(target_os = "linux")]
 pub mod socketcan_port;
+#[cfg(target_os = "linux")]
+mod sys;
 pub mod timing;
 
 pub use clock::{Clock, MonotonicEpoch, SimClock, VirtualClock, WallClock};
 pub use frame::{CanFrame, FrameError, FrameKind};
+#[cfg(target_os = "linux")]
+pub use loopback::{LoopbackConfig, LoopbackPort};
 pub use port::{
     BusEvent, CanPort, ControllerFlags, ErrorClasses, ErrorState, PortCounters, PortError,
     Received, SendError,

@@ -45,9 +45,10 @@ use socketcan::{
     SocketOptions, id::FdFlags,
 };
 
-use crate::clock::{MonotonicEpoch, clock_pair};
+use crate::clock::MonotonicEpoch;
 use crate::frame::{CanFrame, FD_LENGTHS, FrameKind};
 use crate::port::{BusEvent, CanPort, PortCounters, PortError, Received, SendError};
+use crate::sys::{RunTime, SO_RXQ_OVFL, recv_with_meta};
 
 /// Accept frames whose id matches `id` under `mask` (SocketCAN `can_filter`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -226,9 +227,6 @@ fn classify(e: &io::Error) -> ErrnoClass {
     classify_errno(e.raw_os_error())
 }
 
-/// `SO_RXQ_OVFL`: every received datagram carries the socket's drop count so far.
-const SO_RXQ_OVFL: libc::c_int = 40;
-
 /// One datagram off the socket, with what its control messages said.
 struct RawRx {
     /// Frame bytes (a classic frame fills the first 16 of them).
@@ -241,66 +239,26 @@ struct RawRx {
     drops: Option<u32>,
 }
 
-/// Control-message buffer, aligned for `cmsghdr`: room for a timespec and a u32 cmsg.
-#[repr(C, align(8))]
-struct ControlBuffer([u8; 128]);
-
 /// `recvmsg` of one frame with its timestamp and drop count; allocation-free.
 /// (socketcan 4 reads the timestamp but not `SO_RXQ_OVFL`, hence libc directly.)
 fn recv_raw(fd: libc::c_int) -> io::Result<RawRx> {
     // SAFETY: canfd_frame is plain data; all-zero is a valid value.
     let mut frame: libc::canfd_frame = unsafe { core::mem::zeroed() };
-    let mut iov = libc::iovec {
-        iov_base: (&mut frame as *mut libc::canfd_frame).cast(),
-        iov_len: core::mem::size_of::<libc::canfd_frame>(),
+    // SAFETY: the slice covers exactly `frame`, which outlives it; canfd_frame is
+    // integers only, so any bytes written through it form a valid value.
+    let buf = unsafe {
+        core::slice::from_raw_parts_mut(
+            (&mut frame as *mut libc::canfd_frame).cast::<u8>(),
+            core::mem::size_of::<libc::canfd_frame>(),
+        )
     };
-    let mut control = ControlBuffer([0; 128]);
-    // SAFETY: msghdr is plain data; all-zero is a valid (empty) value.
-    let mut msg: libc::msghdr = unsafe { core::mem::zeroed() };
-    msg.msg_iov = &mut iov;
-    msg.msg_iovlen = 1;
-    msg.msg_control = control.0.as_mut_ptr().cast();
-    msg.msg_controllen = control.0.len() as _;
-    // SAFETY: msg points at live buffers of the sizes given.
-    let n = unsafe { libc::recvmsg(fd, &mut msg, libc::MSG_DONTWAIT) };
-    if n < 0 {
-        return Err(io::Error::last_os_error());
-    }
-    let mut rx = RawRx {
+    let meta = recv_with_meta(fd, buf)?;
+    Ok(RawRx {
         frame,
-        bytes: n as usize,
-        stamp: None,
-        drops: None,
-    };
-    // SAFETY: the CMSG_* macros walk the control buffer the kernel filled, bounded by
-    // msg_controllen; payloads are read unaligned and only when their length fits.
-    unsafe {
-        let mut cmsg = libc::CMSG_FIRSTHDR(&msg);
-        while !cmsg.is_null() {
-            let len = (*cmsg).cmsg_len as usize;
-            let data = libc::CMSG_DATA(cmsg);
-            let header = libc::CMSG_LEN(0) as usize;
-            if (*cmsg).cmsg_level == libc::SOL_SOCKET {
-                match (*cmsg).cmsg_type {
-                    libc::SCM_TIMESTAMPNS
-                        if len >= header + core::mem::size_of::<libc::timespec>() =>
-                    {
-                        let ts = core::ptr::read_unaligned(data.cast::<libc::timespec>());
-                        rx.stamp = Some(Duration::new(
-                            u64::try_from(ts.tv_sec).unwrap_or(0),
-                            u32::try_from(ts.tv_nsec).unwrap_or(0).min(999_999_999),
-                        ));
-                    }
-                    SO_RXQ_OVFL if len >= header + 4 => {
-                        rx.drops = Some(core::ptr::read_unaligned(data.cast::<u32>()));
-                    }
-                    _ => {}
-                }
-            }
-            cmsg = libc::CMSG_NXTHDR(&msg, cmsg);
-        }
-    }
-    Ok(rx)
+        bytes: meta.bytes,
+        stamp: meta.stamp,
+        drops: meta.drops,
+    })
 }
 
 /// Link state of the port, remembered once the kernel has reported it down.
@@ -315,10 +273,9 @@ enum Link {
 pub struct SocketCanPort {
     name: String,
     sock: Sock,
-    epoch: MonotonicEpoch,
     counters: PortCounters,
     link: Link,
-    last_timestamp: Duration,
+    clock: RunTime,
 }
 
 impl core::fmt::Debug for SocketCanPort {
@@ -357,10 +314,9 @@ impl SocketCanPort {
         Ok(Self {
             name: interface.to_owned(),
             sock,
-            epoch,
             counters: PortCounters::default(),
             link: Link::Up,
-            last_timestamp: Duration::ZERO,
+            clock: RunTime::new(epoch),
         })
     }
 
@@ -426,24 +382,6 @@ impl SocketCanPort {
                 reason: e,
             },
         }
-    }
-
-    /// Converts a kernel `SO_TIMESTAMPNS` stamp (CLOCK_REALTIME) to run time (see the
-    /// module docs).
-    fn run_time(&mut self, stamp: Option<Duration>) -> Duration {
-        let (mono, real) = clock_pair();
-        let t = match stamp {
-            None => self.epoch.since(mono),
-            Some(stamp) => {
-                let age = real.saturating_sub(stamp);
-                self.epoch.since(mono.saturating_sub(age))
-            }
-        };
-        // Kernel stamps come in arrival order; a conversion error of a few µs must not
-        // make a later frame look earlier than the one before.
-        let t = t.max(self.last_timestamp);
-        self.last_timestamp = t;
-        t
     }
 
     /// Turns one datagram into a frame or bus event (timestamp filled in by the caller).
@@ -555,7 +493,7 @@ impl CanPort for SocketCanPort {
         self.check_link()?;
         match recv_raw(self.sock.raw_fd()) {
             Ok(raw) => {
-                let timestamp = self.run_time(raw.stamp);
+                let timestamp = self.clock.of(raw.stamp);
                 if let Some(drops) = raw.drops {
                     self.counters.rx_dropped = u64::from(drops);
                 }
