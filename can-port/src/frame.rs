@@ -218,9 +218,13 @@ impl CanFrame {
                 kind: if self.is_fd() { "FD" } else { "classic" },
             });
         }
+        // Bytes past the length stay zero, so two frames with the same id, kind and
+        // payload are equal (and hash alike) however they were made.
         let old = usize::from(self.len);
         if len > old {
             self.data[old..len].fill(0);
+        } else {
+            self.data[len..old].fill(0);
         }
         self.len = len as u8;
         Ok(())
@@ -317,6 +321,7 @@ mod tests {
         let id = CanFrame::make_id(0x10, false).unwrap();
         let mut f = CanFrame::classic(id, &[1, 2, 3, 4]).unwrap();
         f.set_len(2).unwrap();
+        assert_eq!(f, CanFrame::classic(id, &[1, 2]).unwrap());
         f.set_len(4).unwrap();
         assert_eq!(f.data(), &[1, 2, 0, 0]);
         assert!(f.set_len(9).is_err());

@@ -10,6 +10,8 @@
 //! - Backends: [`SocketCanPort`] (Linux SocketCAN, real interfaces and vcan),
 //!   [`SimBus`] / [`SimPort`] (virtual-time bus with arbitration and bit timing) and
 //!   [`LoopbackPort`] (frames as UDP datagrams on 127.0.0.1, for hosts without CAN).
+//!   All keep one contract, written in [`port`] and checked against each by the
+//!   conformance suite of the `test-support` crate.
 //! - [`Clock`]: [`WallClock`] (absolute `CLOCK_MONOTONIC` deadlines),
 //!   [`VirtualClock`] and [`SimClock`] (virtual time, the latter driving a [`SimBus`]).
 //!

@@ -1,31 +1,108 @@
 //! The port abstraction: one CAN interface as seen by a node, non-blocking both ways.
 //!
-//! Both backends ([`crate::SocketCanPort`] and [`crate::SimPort`]) implement
-//! [`CanPort`], so ECUs, the plant loop and the gateway are written once. The trait is
-//! object safe (`Box<dyn CanPort + Send>` works) and its hot path (`try_recv`,
-//! `try_send` on success or a full queue) does not allocate: frames are `Copy`
-//! values and errors that carry a `String` only occur when the port is unusable.
+//! Every backend ([`crate::SimPort`], [`crate::SocketCanPort`],
+//! [`crate::LoopbackPort`]) implements [`CanPort`], so ECUs, the plant loop and the
+//! gateway are written once. The trait is object safe (`Box<dyn CanPort + Send>`
+//! works).
+//!
+//! # The contract
+//!
+//! What every backend does, and what code written against [`CanPort`] may rely on.
+//! The `test-support` crate's conformance suite checks each rule against every
+//! backend (the simulated bus and the loopback in `cargo test`, SocketCAN on vcan in
+//! the VM); a backend that cannot pass it is a bug.
+//!
+//! 1. **Never blocks.** [`CanPort::try_recv`] returns `Ok(None)` when nothing is
+//!    waiting; [`CanPort::try_send`] returns at once, whether or not there is room.
+//! 2. **Accepted or refused, never lost silently.** `try_send` returning `Ok(())`
+//!    means the frame is queued and counted in [`PortCounters::sent`]; it goes on the
+//!    bus unless the port or the bus fails and says so (a [`PortError`], a
+//!    [`BusEvent`] such as bus-off). Any `Err` means the frame was not sent and never
+//!    will be: [`SendError::QueueFull`] (no room now, counted in
+//!    [`PortCounters::queue_full`], retry later), [`SendError::Unsupported`] (this port
+//!    cannot carry that kind of frame), [`SendError::Port`] (the port failed).
+//! 3. **Order.** Frames one port accepted reach every other port on the bus in the
+//!    order they were accepted. The one exception is asked for by name: a simulated
+//!    node with [`crate::TxOrder::Priority`] (a controller with several transmit
+//!    mailboxes) sends its queued frames in id order, frames of one id still in
+//!    order. Frames of different senders arrive in bus order.
+//! 4. **Own frames.** A port does not receive the frames it sends. Where a backend
+//!    has the option (`recv_own_msgs` of [`crate::NodeOptions`] and
+//!    [`crate::SocketCanConfig`]; [`crate::LoopbackPort::looped`]), a port opened
+//!    with it receives its own frames too, in send order, counted as received.
+//! 5. **Frames are bit-exact.** Id and its format (11-bit standard, 29-bit
+//!    extended), kind, length and payload arrive as sent; remote frames keep their
+//!    requested DLC (0..=8) and carry no payload; FD frames keep their BRS and ESI
+//!    flags and every FD length up to 64 bytes. Nothing is truncated, padded or
+//!    converted to fit: what cannot be carried is refused.
+//! 6. **FD.** A port that carries FD frames accepts all of them. A classic-only port
+//!    (a classic SocketCAN socket or an interface with the classic MTU, a simulated
+//!    node with [`crate::NodeOptions::classic_only`]) refuses each FD frame with
+//!    [`SendError::Unsupported`] (the frame in it): not counted, not sent.
+//! 7. **Bus events.** Error conditions come up as [`Received::Event`] among the
+//!    frames, in the order they were reported, counted in [`PortCounters::events`]
+//!    (not in `received`).
+//! 8. **Timestamps.** Every [`Received`] carries a time on the run's axis: the
+//!    [`crate::Clock`]'s epoch (virtual bus time for the simulated bus; for the
+//!    kernel backends `CLOCK_MONOTONIC` since the [`crate::MonotonicEpoch`] the port
+//!    was opened with). Over one port they never decrease (frames and events
+//!    together); none is later than the `try_recv` that returned it, nor earlier
+//!    than the send of its frame (kernel stamps: up to the error of converting
+//!    CLOCK_REALTIME stamps, microseconds).
+//! 9. **Counters** only grow, and `sent`, `queue_full`, `received` and `events` equal
+//!    the number of calls that returned `Ok(())`, `Err(QueueFull)`,
+//!    `Ok(Some(Frame))` and `Ok(Some(Event))`. [`PortCounters::rx_dropped`] counts
+//!    frames that reached the port but were lost before `try_recv` took them (its
+//!    receive queue was full). A backend that learns of drops with the next frame it
+//!    reads (SocketCAN and loopback: `SO_RXQ_OVFL`) counts them then; after that
+//!    read, `received + rx_dropped` accounts for every frame sent to the port.
+//! 10. **Bad input from the bus** (a datagram that is no frame) is
+//!     [`PortError::Malformed`] naming what was wrong, never a panic; nothing is
+//!     counted and the next `try_recv` goes on with the next frame.
+//! 11. **No allocation** on the hot path: `try_recv` and `try_send` with a frame, with
+//!     nothing to read or with a full queue. Errors that carry a `String` only occur
+//!     when something is wrong.
+//!
+//! # What each backend does
+//!
+//! | | [`crate::SimPort`] | [`crate::SocketCanPort`] | [`crate::LoopbackPort`] |
+//! | --- | --- | --- | --- |
+//! | bus | in-process, virtual time, arbitration and bit timing | a Linux CAN interface (vcan, a real controller) | UDP datagrams on 127.0.0.1: a pair, or one port looped to itself |
+//! | own frames | off; `NodeOptions::recv_own_msgs` | off; `SocketCanConfig::recv_own_msgs` (other sockets on the host see ours: `local_loopback`) | off for a pair; a looped port receives its own (and only its own) |
+//! | FD | every node, unless `classic_only` | an FD socket (default) on an interface with MTU 72; otherwise `Unsupported` | always |
+//! | full queue | the node's transmit queue (64 frames by default) | ENOBUFS / EAGAIN (the qdisc or the socket's send buffer) | EAGAIN / ENOBUFS (the socket's send buffer; rarely, as loopback hands datagrams over at once) |
+//! | events | [`crate::SimBus::inject_event`] | kernel error frames (`error_events`, on by default) | [`crate::LoopbackPort::send_event`] from the peer |
+//! | timestamps | end of frame in bus time (events: when injected) | kernel receive stamp, converted | kernel receive stamp, converted |
+//! | `rx_dropped` | receive queue overflow (1024 frames by default) | `SO_RXQ_OVFL`, with the next frame read | `SO_RXQ_OVFL`, with the next datagram read |
+//! | malformed | cannot happen | a datagram that is no CAN or CAN FD frame | a datagram that is no frame or event in its format |
 
 use core::fmt;
 use core::time::Duration;
 
 use crate::frame::CanFrame;
 
-/// One CAN interface, non-blocking.
+/// One CAN interface, non-blocking. Implementations keep the contract of the
+/// [module docs](self).
 pub trait CanPort {
     /// Takes the next received frame or bus event, or `Ok(None)` when nothing is
-    /// waiting. Never blocks.
+    /// waiting. Never blocks. Frames come in the order the bus carried them, each
+    /// sender's in its send order; timestamps never decrease. A frame is counted in
+    /// [`PortCounters::received`], an event in [`PortCounters::events`]. A datagram
+    /// that is no frame is [`PortError::Malformed`] (the next call goes on).
     fn try_recv(&mut self) -> Result<Option<Received>, PortError>;
 
-    /// Queues `frame` for transmission. A full transmit queue gives
-    /// [`SendError::QueueFull`] at once (the caller may retry within its period
-    /// budget); this never blocks.
+    /// Queues `frame` for transmission, never blocking. `Ok(())`: queued and counted
+    /// in [`PortCounters::sent`]. [`SendError::QueueFull`]: no room now, counted in
+    /// [`PortCounters::queue_full`], not sent (the caller may retry within its period
+    /// budget). [`SendError::Unsupported`]: a kind this port cannot carry (FD on a
+    /// classic-only port), not sent. Never truncates or converts the frame.
     fn try_send(&mut self, frame: &CanFrame) -> Result<(), SendError>;
 
     /// The interface or node name, for logs and errors.
     fn name(&self) -> &str;
 
-    /// Running totals of what the port did.
+    /// Running totals of what the port did; they only grow and match what the calls
+    /// returned (see the module docs).
     fn counters(&self) -> PortCounters;
 }
 
@@ -109,7 +186,7 @@ impl Received {
 /// Running totals of a port. Counters only grow.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct PortCounters {
-    /// Frames accepted for transmission.
+    /// Frames accepted for transmission: `try_send` calls that returned `Ok(())`.
     pub sent: u64,
     /// Frames handed up by `try_recv`.
     pub received: u64,
@@ -117,8 +194,9 @@ pub struct PortCounters {
     pub events: u64,
     /// `try_send` calls refused with [`SendError::QueueFull`].
     pub queue_full: u64,
-    /// Frames lost before `try_recv` could take them (receive queue overflow), where
-    /// the backend can tell.
+    /// Frames lost before `try_recv` could take them (receive queue overflow), as far
+    /// as the backend knows: SocketCAN and loopback learn of drops with the next frame
+    /// read.
     pub rx_dropped: u64,
 }
 

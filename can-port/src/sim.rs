@@ -14,6 +14,8 @@
 //!   Linux qdisc (only the oldest frame contends) or in id order like a controller
 //!   with several mailboxes ([`TxOrder`]);
 //! - nodes that can be disconnected and reconnected ([`SimBus::set_connected`]);
+//! - FD-capable nodes by default, classic-only controllers on request
+//!   ([`NodeOptions::classic_only`]: FD frames refused with [`SendError::Unsupported`]);
 //! - per-node bounded receive queues (overflow drops the new frame and counts it);
 //! - load statistics: busy time / elapsed time, frames and latency per id.
 //!
@@ -106,6 +108,11 @@ pub struct NodeOptions {
     pub rx_queue_len: Option<usize>,
     /// Which queued frame the node puts up for arbitration.
     pub tx_order: TxOrder,
+    /// The node's controller is classic CAN only (an SJA1000, say): `try_send` refuses
+    /// FD frames with [`SendError::Unsupported`], and FD frames of other nodes are not
+    /// delivered to it (a real classic controller would answer them with error frames;
+    /// the bus has no error model). Off by default: every node speaks FD.
+    pub classic_only: bool,
 }
 
 /// How a node picks the frame it puts up for arbitration.
@@ -303,7 +310,9 @@ impl BusState {
             timestamp: eof,
         };
         for (i, node) in self.nodes.iter_mut().enumerate() {
-            if i != sender || node.opts.recv_own_msgs {
+            if (i != sender || node.opts.recv_own_msgs)
+                && !(node.opts.classic_only && frame.is_fd())
+            {
                 node.deliver(item);
             }
         }
@@ -599,6 +608,12 @@ impl CanPort for SimPort {
         let mut s = self.lock();
         let now = s.now;
         let node = &mut s.nodes[self.node];
+        if node.opts.classic_only && frame.is_fd() {
+            return Err(SendError::Unsupported {
+                frame: *frame,
+                reason: "CAN FD frame on a classic-only node",
+            });
+        }
         if node.tx.len() >= node.tx_len {
             node.counters.queue_full += 1;
             return Err(SendError::QueueFull);

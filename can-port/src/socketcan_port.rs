@@ -14,6 +14,10 @@
 //!   (ENETDOWN / ENODEV / ENXIO). The port stays down (and says so on every call)
 //!   until the interface is up again; a removed interface never comes back to this
 //!   socket.
+//! - An FD frame on a classic socket (`fd: false`), or on an interface with the
+//!   classic MTU (the kernel's EINVAL), is [`SendError::Unsupported`]: not sent, not
+//!   counted. A datagram that is no CAN or CAN FD frame (a length the kernel never
+//!   hands up) is [`PortError::Malformed`], never cut to fit.
 //! - The socket is the port's [`AsFd`] / [`AsRawFd`], so a caller can block in
 //!   `poll(2)`/`ppoll(2)` until it is readable instead of polling `try_recv`.
 //!
@@ -261,6 +265,67 @@ fn recv_raw(fd: libc::c_int) -> io::Result<RawRx> {
     })
 }
 
+/// Turns one datagram into a frame or bus event (timestamp filled in by the caller).
+fn convert(name: &str, rx: &RawRx) -> Result<Received, PortError> {
+    let raw = &rx.frame;
+    let word = raw.can_id;
+    let len = usize::from(raw.len);
+    if word & libc::CAN_ERR_FLAG != 0 {
+        return Ok(Received::Event {
+            event: BusEvent::from_error_frame(word & libc::CAN_ERR_MASK, &raw.data[..8]),
+            timestamp: Duration::ZERO,
+        });
+    }
+    let id = if word & libc::CAN_EFF_FLAG != 0 {
+        embedded_can::ExtendedId::new(word & libc::CAN_EFF_MASK).map(Id::Extended)
+    } else {
+        embedded_can::StandardId::new((word & libc::CAN_SFF_MASK) as u16).map(Id::Standard)
+    }
+    .expect("masked ids are in range");
+    let malformed = |detail: String| PortError::Malformed {
+        name: name.to_owned(),
+        detail,
+    };
+    // Lengths the kernel never hands up (it checks them on send) are refused
+    // rather than cut to fit: a frame is never silently truncated.
+    let frame = match rx.bytes {
+        libc::CANFD_MTU => {
+            // The kernel may carry an FD length between the valid ones; on the wire
+            // it is the next valid length, zero padded.
+            let Some(len) = FD_LENGTHS
+                .iter()
+                .map(|&l| usize::from(l))
+                .find(|&l| l >= len)
+            else {
+                return Err(malformed(format!(
+                    "CAN FD frame of {len} bytes (at most 64)"
+                )));
+            };
+            let flags = libc::c_int::from(raw.flags);
+            CanFrame::fd(id, &raw.data[..len], flags & libc::CANFD_BRS != 0)
+                .map(|f| f.with_esi(flags & libc::CANFD_ESI != 0))
+        }
+        libc::CAN_MTU if len > 8 => {
+            return Err(malformed(format!("CAN frame of {len} bytes (at most 8)")));
+        }
+        libc::CAN_MTU if word & libc::CAN_RTR_FLAG != 0 => CanFrame::remote(id, raw.len),
+        libc::CAN_MTU => CanFrame::classic(id, &raw.data[..len]),
+        n => {
+            return Err(malformed(format!(
+                "datagram of {n} bytes is neither a CAN nor a CAN FD frame"
+            )));
+        }
+    }
+    .map_err(|e| PortError::Malformed {
+        name: name.to_owned(),
+        detail: e.to_string(),
+    })?;
+    Ok(Received::Frame {
+        frame,
+        timestamp: Duration::ZERO,
+    })
+}
+
 /// Link state of the port, remembered once the kernel has reported it down.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Link {
@@ -384,55 +449,6 @@ impl SocketCanPort {
         }
     }
 
-    /// Turns one datagram into a frame or bus event (timestamp filled in by the caller).
-    fn convert(&self, rx: &RawRx) -> Result<Received, PortError> {
-        let raw = &rx.frame;
-        let word = raw.can_id;
-        let len = usize::from(raw.len);
-        if word & libc::CAN_ERR_FLAG != 0 {
-            return Ok(Received::Event {
-                event: BusEvent::from_error_frame(word & libc::CAN_ERR_MASK, &raw.data[..8]),
-                timestamp: Duration::ZERO,
-            });
-        }
-        let id = if word & libc::CAN_EFF_FLAG != 0 {
-            embedded_can::ExtendedId::new(word & libc::CAN_EFF_MASK).map(Id::Extended)
-        } else {
-            embedded_can::StandardId::new((word & libc::CAN_SFF_MASK) as u16).map(Id::Standard)
-        }
-        .expect("masked ids are in range");
-        let frame = match rx.bytes {
-            libc::CANFD_MTU => {
-                // The kernel may carry an FD length between the valid ones; on the wire
-                // it is the next valid length, zero padded.
-                let len = FD_LENGTHS
-                    .iter()
-                    .map(|&l| usize::from(l))
-                    .find(|&l| l >= len)
-                    .unwrap_or(64);
-                let flags = libc::c_int::from(raw.flags);
-                CanFrame::fd(id, &raw.data[..len], flags & libc::CANFD_BRS != 0)
-                    .map(|f| f.with_esi(flags & libc::CANFD_ESI != 0))
-            }
-            libc::CAN_MTU if word & libc::CAN_RTR_FLAG != 0 => CanFrame::remote(id, raw.len.min(8)),
-            libc::CAN_MTU => CanFrame::classic(id, &raw.data[..len.min(8)]),
-            n => {
-                return Err(PortError::Malformed {
-                    name: self.name.clone(),
-                    detail: format!("datagram of {n} bytes is neither a CAN nor a CAN FD frame"),
-                });
-            }
-        }
-        .map_err(|e| PortError::Malformed {
-            name: self.name.clone(),
-            detail: e.to_string(),
-        })?;
-        Ok(Received::Frame {
-            frame,
-            timestamp: Duration::ZERO,
-        })
-    }
-
     fn write(&self, frame: &CanFrame) -> Result<io::Result<()>, SendError> {
         let unsupported = |reason| SendError::Unsupported {
             frame: *frame,
@@ -497,7 +513,7 @@ impl CanPort for SocketCanPort {
                 if let Some(drops) = raw.drops {
                     self.counters.rx_dropped = u64::from(drops);
                 }
-                let mut rx = self.convert(&raw)?;
+                let mut rx = convert(&self.name, &raw)?;
                 match &mut rx {
                     Received::Frame { timestamp: t, .. } => {
                         *t = timestamp;
@@ -577,6 +593,64 @@ mod tests {
         let f = IdFilter::standard(0x100, 0x700).inverted().to_kernel();
         let raw: &libc::can_filter = f.as_ref();
         assert_eq!(raw.can_id, 0x100 | libc::CAN_INV_FILTER);
+    }
+
+    fn raw(can_id: u32, len: u8, bytes: usize) -> RawRx {
+        // SAFETY: canfd_frame is plain data; all-zero is a valid value.
+        let mut frame: libc::canfd_frame = unsafe { core::mem::zeroed() };
+        frame.can_id = can_id;
+        frame.len = len;
+        frame.data = [0xA5; 64];
+        RawRx {
+            frame,
+            bytes,
+            stamp: None,
+            drops: None,
+        }
+    }
+
+    #[test]
+    fn datagrams_become_frames_bit_exact_or_malformed_never_truncated() {
+        let frame = |rx: &RawRx| match convert("vcan9", rx) {
+            Ok(Received::Frame { frame, .. }) => frame,
+            other => panic!("{other:?}"),
+        };
+        let f = frame(&raw(0x123, 8, libc::CAN_MTU));
+        assert_eq!(
+            (f.raw_id(), f.kind(), f.data()),
+            (0x123, FrameKind::Classic, &[0xA5; 8][..])
+        );
+        let f = frame(&raw(0x123 | libc::CAN_RTR_FLAG, 5, libc::CAN_MTU));
+        assert_eq!((f.kind(), f.len()), (FrameKind::Remote, 5));
+        let f = frame(&raw(0x1ABCDEF | libc::CAN_EFF_FLAG, 64, libc::CANFD_MTU));
+        assert!(f.is_extended() && f.is_fd() && f.len() == 64);
+        // A length between the FD lengths is the next one, as on the wire.
+        assert_eq!(frame(&raw(0x10, 10, libc::CANFD_MTU)).len(), 12);
+        for (rx, want) in [
+            (
+                raw(0x123, 9, libc::CAN_MTU),
+                "CAN frame of 9 bytes (at most 8)",
+            ),
+            (
+                raw(0x123 | libc::CAN_RTR_FLAG, 15, libc::CAN_MTU),
+                "CAN frame of 15 bytes (at most 8)",
+            ),
+            (
+                raw(0x123, 65, libc::CANFD_MTU),
+                "CAN FD frame of 65 bytes (at most 64)",
+            ),
+            (
+                raw(0x123, 8, 20),
+                "datagram of 20 bytes is neither a CAN nor a CAN FD frame",
+            ),
+        ] {
+            match convert("vcan9", &rx) {
+                Err(PortError::Malformed { name, detail }) => {
+                    assert_eq!((name.as_str(), detail.as_str()), ("vcan9", want));
+                }
+                other => panic!("{want}: {other:?}"),
+            }
+        }
     }
 
     #[test]

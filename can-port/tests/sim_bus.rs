@@ -4,8 +4,8 @@
 use std::time::Duration;
 
 use can_port::{
-    BitTiming, BusEvent, CanFrame, CanPort, Clock, FrameBits, NodeOptions, Received, SendError,
-    SimBus, SimClock, SimConfig, TxOrder,
+    BitTiming, BusEvent, CanFrame, CanPort, Clock, FrameBits, NodeOptions, PortCounters, Received,
+    SendError, SimBus, SimClock, SimConfig, TxOrder,
 };
 use embedded_can::Id;
 use proptest::prelude::*;
@@ -562,6 +562,42 @@ fn own_messages_only_when_asked_for() {
     };
     assert_eq!(ids(&mut plain), vec![0x2]);
     assert_eq!(ids(&mut echo), vec![0x1, 0x2]);
+}
+
+#[test]
+fn a_classic_only_node_refuses_fd_and_does_not_receive_it() {
+    let bus = bus_500k();
+    let mut fd_node = bus.add_node("fd");
+    let mut classic_node = bus.add_node_with(
+        "sja1000",
+        NodeOptions {
+            classic_only: true,
+            ..NodeOptions::default()
+        },
+    );
+    let fd = CanFrame::fd(sid(0x10), &[7; 16], true).unwrap();
+    match classic_node.try_send(&fd) {
+        Err(SendError::Unsupported { frame, .. }) => assert_eq!(frame, fd),
+        other => panic!("FD on a classic-only node gave {other:?}"),
+    }
+    assert_eq!(classic_node.counters(), PortCounters::default());
+    assert_eq!(classic_node.tx_pending(), 0);
+    fd_node.try_send(&fd).unwrap();
+    fd_node.try_send(&classic(sid(0x11), &[1])).unwrap();
+    classic_node.try_send(&classic(sid(0x12), &[2])).unwrap();
+    bus.advance_to(Duration::from_millis(5));
+    let ids = |p: &mut dyn CanPort| -> Vec<u32> {
+        std::iter::from_fn(|| p.try_recv().unwrap())
+            .filter_map(|r| r.frame().map(|f| f.raw_id()))
+            .collect()
+    };
+    assert_eq!(ids(&mut classic_node), vec![0x11]);
+    assert_eq!(ids(&mut fd_node), vec![0x12]);
+    assert_eq!(
+        bus.stats().frames,
+        3,
+        "the FD frame was on the bus all the same"
+    );
 }
 
 #[test]
