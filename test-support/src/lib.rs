@@ -1,0 +1,12 @@
+//! Test helpers shared by the workspace's crates, as a dev-dependency:
+//!
+//! - [`conformance`]: the one conformance suite of the [`can_port::CanPort`] contract,
+//!   generic over the backend, with a harness per backend (simulated bus, loopback,
+//!   SocketCAN).
+//!
+//! It depends on `can-port` only (never on rt-plant, fault-scripts or bench), so
+//! every crate of the workspace can use it.
+
+#![deny(missing_docs)]
+
+pub mod conformance;
