@@ -3,7 +3,7 @@
 //! Counted by a global allocator wrapper, per thread.
 
 use dbc::codec::{DatabaseCodec, RawValue};
-use integration_tests::counting_alloc::{CountingAllocator, allocations};
+use test_support::counting_alloc::{CountingAllocator, allocations};
 
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;

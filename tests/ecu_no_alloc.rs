@@ -5,12 +5,12 @@
 
 use std::time::Duration;
 
-use integration_tests::counting_alloc::{CountingAllocator, allocations};
 use rt_plant::Sensors;
 use rt_plant::ecu::sensors::{ChannelParams, SensorModel, SensorParams};
 use rt_plant::ecu::vdc::VdcInputs;
 use rt_plant::ecu::wire::{MessagePlan, rig_dbc};
 use rt_plant::ecu::{Abs, AbsParams, Vdc, VdcNode, VdcParams};
+use test_support::counting_alloc::{CountingAllocator, allocations};
 
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;

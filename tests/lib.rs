@@ -8,8 +8,6 @@
 
 #[path = "support/candump.rs"]
 pub mod candump;
-#[path = "support/counting_alloc.rs"]
-pub mod counting_alloc;
 #[path = "support/rig.rs"]
 pub mod rig;
 #[path = "support/vcan.rs"]

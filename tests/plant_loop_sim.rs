@@ -14,7 +14,6 @@ use std::time::Duration;
 
 use can_port::{CanFrame, CanPort, NodeOptions, SimClock, SimPort};
 use dbc::codec::DatabaseCodec;
-use integration_tests::counting_alloc::{CountingAllocator, allocations_during};
 use integration_tests::rig::{
     bench_dbc_from_disk as rig_dbc, crc8_j1850_bitwise, rig_sim_bus, step_steer_plant_loop,
 };
@@ -22,6 +21,7 @@ use rt_plant::Maneuver;
 use rt_plant::params::VehicleParams;
 use rt_plant::plant_loop::{OverrunPolicy, PlantLoop, Record, RunSummary};
 use rt_plant::vehicle::Integrator;
+use test_support::counting_alloc::{CountingAllocator, allocations_during};
 
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;

@@ -1,47 +1,14 @@
 //! The simulated bus's hot path (advance, send, receive, a full queue) does not
-//! allocate once every id has been seen: counted with a global allocator wrapper.
+//! allocate once every id has been seen: counted with test-support's counting
+//! allocator (this thread's allocations only).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use can_port::{CanFrame, CanPort, SendError, SimBus, SimConfig};
-
-struct Counting;
-
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
-thread_local! {
-    /// Counting is per thread so the test harness's own threads do not count.
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-}
-
-fn counting() -> bool {
-    COUNTING.try_with(Cell::get).unwrap_or(false)
-}
-
-// SAFETY: forwards to the system allocator unchanged; only counts calls.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if counting() {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if counting() {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
+use test_support::counting_alloc::{CountingAllocator, allocations_during};
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static ALLOCATOR: CountingAllocator = CountingAllocator;
 
 #[test]
 fn steady_state_loop_does_not_allocate() {
@@ -80,12 +47,12 @@ fn steady_state_loop_does_not_allocate() {
     for k in 0..100 {
         step(k, &mut ports);
     }
-    COUNTING.with(|c| c.set(true));
-    for k in 100..2100 {
-        step(k, &mut ports);
-    }
-    COUNTING.with(|c| c.set(false));
+    let allocations = allocations_during(|| {
+        for k in 100..2100 {
+            step(k, &mut ports);
+        }
+    });
     assert!(full > 0, "the bursts never filled a queue");
     assert!(received > 5_000, "only {received} frames moved");
-    assert_eq!(ALLOCATIONS.load(Ordering::SeqCst), 0);
+    assert_eq!(allocations, 0);
 }

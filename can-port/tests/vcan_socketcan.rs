@@ -14,31 +14,10 @@ use can_port::{
     CanFrame, CanPort, Clock, ErrorState, FrameKind, MonotonicEpoch, PortError, Received,
     SendError, WallClock,
 };
-
-/// Counts heap allocations made by threads that switched counting on.
-struct CountingAllocator;
-
-static ALLOCATIONS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
-
-thread_local! {
-    static COUNTING: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
-}
-
-// SAFETY: forwards to the system allocator unchanged; only counts calls.
-unsafe impl std::alloc::GlobalAlloc for CountingAllocator {
-    unsafe fn alloc(&self, layout: std::alloc::Layout) -> *mut u8 {
-        if COUNTING.try_with(|c| c.get()).unwrap_or(false) {
-            ALLOCATIONS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        }
-        unsafe { std::alloc::System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: std::alloc::Layout) {
-        unsafe { std::alloc::System.dealloc(ptr, layout) }
-    }
-}
+use test_support::counting_alloc::{CountingAllocator, allocations_during};
 
 #[global_allocator]
-static GLOBAL: CountingAllocator = CountingAllocator;
+static ALLOCATOR: CountingAllocator = CountingAllocator;
 
 /// The tests share vcan0/vcan1 and change interfaces; run them one at a time even if
 /// the harness is given several threads.
@@ -577,21 +556,20 @@ fn send_and_receive_do_not_allocate() {
     let classic_frame = CanFrame::classic(sid(0x105), &[1, 2, 3, 4, 5, 6, 7, 8]).unwrap();
     let fd_frame = CanFrame::fd(sid(0x106), &[0x5A; 64], true).unwrap();
     let mut received = 0u32;
-    COUNTING.with(|c| c.set(true));
-    for k in 0..500u32 {
-        let f = if k.is_multiple_of(2) {
-            &classic_frame
-        } else {
-            &fd_frame
-        };
-        a.try_send(f).unwrap();
-        // Poll until it is there (vcan delivers at once), plus one empty poll.
-        while b.try_recv().unwrap().is_some() {
-            received += 1;
+    let allocations = allocations_during(|| {
+        for k in 0..500u32 {
+            let f = if k.is_multiple_of(2) {
+                &classic_frame
+            } else {
+                &fd_frame
+            };
+            a.try_send(f).unwrap();
+            // Poll until it is there (vcan delivers at once), plus one empty poll.
+            while b.try_recv().unwrap().is_some() {
+                received += 1;
+            }
         }
-    }
-    COUNTING.with(|c| c.set(false));
-    let allocations = ALLOCATIONS.load(std::sync::atomic::Ordering::SeqCst);
+    });
     assert_eq!(received, 500);
     assert_eq!(
         allocations, 0,

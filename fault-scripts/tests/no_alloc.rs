@@ -1,47 +1,19 @@
-//! The engine's frame path does not allocate: counted with a global allocator.
+//! The engine's frame path does not allocate: counted with test-support's counting
+//! global allocator.
 //!
 //! Only allocations of the test's own thread count: the test harness's main thread
 //! may allocate at any moment while it waits for the test.
 
 mod common;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::time::Duration;
 
 use common::*;
 use fault_scripts::{Direction, Engine, FaultRecord, FaultSink, Outputs};
-
-struct Counting;
-
-thread_local! {
-    // Const-initialised, so reading it from inside the allocator never allocates.
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn count_allocation() {
-    let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count_allocation();
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count_allocation();
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
+use test_support::counting_alloc::{CountingAllocator, allocations};
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static ALLOCATOR: CountingAllocator = CountingAllocator;
 
 /// Counts records into fixed fields, as a real-time sink would.
 #[derive(Default)]
@@ -90,9 +62,9 @@ fn ten_active_faults_process_and_poll_without_allocating() {
         sent
     };
     pump(&mut engine, 1000, &mut t, &mut sink); // warm-up: nothing is allocated lazily, but be fair
-    let before = ALLOCATIONS.with(Cell::get);
+    let before = allocations();
     let sent = pump(&mut engine, 100_000, &mut t, &mut sink);
-    let after = ALLOCATIONS.with(Cell::get);
+    let after = allocations();
     assert!(sent > 100_000, "frames flowed ({sent})");
     assert!(sink.records > 100_000, "faults acted ({})", sink.records);
     let c = engine.counters();

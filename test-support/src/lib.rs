@@ -2,7 +2,9 @@
 //!
 //! - [`conformance`]: the one conformance suite of the [`can_port::CanPort`] contract,
 //!   generic over the backend, with a harness per backend (simulated bus, loopback,
-//!   SocketCAN).
+//!   SocketCAN);
+//! - [`counting_alloc`]: a counting global allocator for the tests that check a path
+//!   allocates nothing.
 //!
 //! It depends on `can-port` only (never on rt-plant, fault-scripts or bench), so
 //! every crate of the workspace can use it.
@@ -10,3 +12,4 @@
 #![deny(missing_docs)]
 
 pub mod conformance;
+pub mod counting_alloc;

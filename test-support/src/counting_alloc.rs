@@ -4,12 +4,20 @@
 //! a test binary its allocator), so each test binary that counts declares it:
 //!
 //! ```text
+//! use test_support::counting_alloc::{CountingAllocator, allocations_during};
+//!
 //! #[global_allocator]
 //! static ALLOCATOR: CountingAllocator = CountingAllocator;
+//!
+//! #[test]
+//! fn the_hot_path_does_not_allocate() {
+//!     assert_eq!(allocations_during(|| hot_path()), 0);
+//! }
 //! ```
 //!
 //! Counts are per thread: a test measures only what its own thread allocates, not
-//! what the test harness or other tests running in parallel do.
+//! what the test harness or other tests running in parallel do. The const-initialised
+//! thread-local is read without allocating, so counting never counts itself.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
