@@ -17,9 +17,6 @@ use can_port::frame::FD_LENGTHS;
 use can_port::{
     BusEvent, CanFrame, CanPort, PortCounters, PortError, Received, SendError, VirtualClock,
 };
-mod mutate;
-
-use mutate::cases;
 use proptest::prelude::*;
 use rt_plant::ecu::VdcNode;
 use rt_plant::ecu::params::{PA_PER_BAR, VdcParams};
@@ -29,6 +26,7 @@ use rt_plant::params::VehicleParams;
 use rt_plant::plant_loop::{
     ActuatorValues, DEFAULT_MAP_TOML, LoopConfig, PlantIo, PlantLoop, RxStats, map,
 };
+use test_support::mutate::cases;
 
 /// The rig's message ids: SAS_Data, YRS_Data, WSS_Data, VDC_BrakeRequest,
 /// VDC_Status, ABS_Status.

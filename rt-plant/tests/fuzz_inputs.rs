@@ -7,8 +7,6 @@
 //!
 //! `PROPTEST_CASES` overrides the case count of every property here.
 
-mod mutate;
-
 use std::time::Duration;
 
 use std::sync::atomic::AtomicBool;
@@ -24,7 +22,7 @@ use rt_plant::params::{DEFAULT_VEHICLE_TOML, VehicleParams};
 use rt_plant::plant_loop::{ActuatorValues, DEFAULT_MAP_TOML, LoopConfig, PlantLoop, map};
 use rt_plant::vehicle::{Input, Sensors, Vehicle};
 
-use mutate::{cases, location, location_in_text, mutations, no_panic, rig_dbc};
+use test_support::mutate::{self, cases, location, location_in_text, mutations, no_panic, rig_dbc};
 
 /// A port that receives nothing and keeps what is sent.
 #[derive(Default)]
