@@ -11,10 +11,11 @@
 //!   options are refused by the argument parser (exit 2); an unsharded run's folder
 //!   is not a shard.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 
 use serde_json::Value;
+use test_support::campaign_files::{cell, output_files, read_rows, temp_dir, write_campaign};
 
 const SMALL: &str = r#"name = "test_small"
 maneuver = "iso7401_step"
@@ -28,14 +29,6 @@ action = "drop"
 start = { from = 1.0, to = 1.1, step = 0.05 }
 duration = { from = 0.01, to = 0.1, step = 0.03 }
 "#;
-
-fn temp_dir(name: &str) -> PathBuf {
-    let dir =
-        std::env::temp_dir().join(format!("bench_campaign_cli_{}_{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    dir
-}
 
 fn bench(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_bench"))
@@ -55,39 +48,14 @@ fn ok(args: &[&str]) -> Output {
     out
 }
 
-fn write_campaign(dir: &Path, text: &str) -> String {
-    let path = dir.join("campaign.toml");
-    std::fs::write(&path, text).expect("write campaign");
-    path.display().to_string()
-}
-
 fn stderr(out: &Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
 
 /// results.csv's fault column, the fault-free run ("none") first.
 fn fault_column(dir: &Path) -> Vec<String> {
-    std::fs::read_to_string(dir.join("results.csv"))
-        .expect("results.csv")
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').next().unwrap_or("").to_string())
-        .collect()
-}
-
-/// Every file of a folder, by name.
-fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
-    let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
-        .expect("output dir")
-        .map(|e| {
-            let p = e.expect("entry").path();
-            let name = p.file_name().unwrap().to_string_lossy().into_owned();
-            (name, std::fs::read(&p).expect("read output"))
-        })
-        .filter(|(n, _)| n != "summary.json")
-        .collect();
-    files.sort();
-    files
+    let (_, rows) = read_rows(dir);
+    rows.iter().map(|r| cell(r, "fault").to_string()).collect()
 }
 
 #[test]
@@ -227,7 +195,7 @@ fn a_closed_stdout_loses_the_tables_not_the_files() {
     let err = stderr(&out);
     assert!(out.status.success(), "{err}");
     assert!(!err.contains("panicked"), "{err}");
-    assert_eq!(files(&normal), files(&closed));
+    assert_eq!(output_files(&normal), output_files(&closed));
     let _ = std::fs::remove_dir_all(&dir);
 }
 

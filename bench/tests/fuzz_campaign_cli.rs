@@ -17,8 +17,7 @@ use std::time::{Duration, Instant};
 use proptest::prelude::*;
 
 // rt-plant's test mutator (it allows the helpers a target leaves unused).
-#[path = "../../rt-plant/tests/mutate/mod.rs"]
-mod mutate;
+use test_support::mutate::{self, cases};
 
 const SEEDS: [&str; 4] = [
     include_str!("../../deploy/campaigns/c1_paper.toml"),
@@ -29,13 +28,6 @@ const SEEDS: [&str; 4] = [
 
 /// Longest a mutated campaign may take (two short runs in virtual time, or a refusal).
 const TIMEOUT: Duration = Duration::from_secs(60);
-
-fn cases(default: u32) -> u32 {
-    std::env::var("PROPTEST_CASES")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default)
-}
 
 fn scratch_dir() -> PathBuf {
     let dir = std::env::temp_dir().join(format!("bench_fuzz_campaign_{}", std::process::id()));

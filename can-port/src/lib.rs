@@ -7,8 +7,11 @@
 //! - [`CanFrame`]: a `Copy` frame value (classic, remote, FD; standard or extended id).
 //! - [`CanPort`]: non-blocking receive ([`Received`] frames and [`BusEvent`]s with
 //!   timestamps) and a send that reports [`SendError::QueueFull`] instead of blocking.
-//! - Backends: [`SocketCanPort`] (Linux SocketCAN, real interfaces and vcan) and
-//!   [`SimBus`] / [`SimPort`] (virtual-time bus with arbitration and bit timing).
+//! - Backends: [`SocketCanPort`] (Linux SocketCAN, real interfaces and vcan),
+//!   [`SimBus`] / [`SimPort`] (virtual-time bus with arbitration and bit timing) and
+//!   [`LoopbackPort`] (frames as UDP datagrams on 127.0.0.1, for hosts without CAN).
+//!   All keep one contract, written in [`port`] and checked against each by the
+//!   conformance suite of the `test-support` crate.
 //! - [`Clock`]: [`WallClock`] (absolute `CLOCK_MONOTONIC` deadlines),
 //!   [`VirtualClock`] and [`SimClock`] (virtual time, the latter driving a [`SimBus`]).
 //!
@@ -25,6 +28,8 @@ pub mod clock;
 pub mod e2e;
 pub mod frame;
 #[cfg(target_os = "linux")]
+pub mod loopback;
+#[cfg(target_os = "linux")]
 pub mod poll_clock;
 pub mod port;
 pub mod rng;
@@ -32,10 +37,14 @@ pub mod sim;
 #[cfg(target_os = "linux")]
 pub mod socketcan_port;
 pub mod stats;
+#[cfg(target_os = "linux")]
+mod sys;
 pub mod timing;
 
 pub use clock::{Clock, MonotonicEpoch, Ready, SimClock, VirtualClock, WallClock};
 pub use frame::{CanFrame, FrameError, FrameKind};
+#[cfg(target_os = "linux")]
+pub use loopback::{LoopbackConfig, LoopbackPort};
 #[cfg(target_os = "linux")]
 pub use poll_clock::PollClock;
 pub use port::{

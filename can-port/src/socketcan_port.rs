@@ -14,6 +14,10 @@
 //!   (ENETDOWN / ENODEV / ENXIO). The port stays down (and says so on every call)
 //!   until the interface is up again; a removed interface never comes back to this
 //!   socket.
+//! - An FD frame on a classic socket (`fd: false`), or on an interface with the
+//!   classic MTU (the kernel's EINVAL), is [`SendError::Unsupported`]: not sent, not
+//!   counted. A datagram that is no CAN or CAN FD frame (a length the kernel never
+//!   hands up) is [`PortError::Malformed`], never cut to fit.
 //! - The socket is the port's [`AsFd`] / [`AsRawFd`], so a caller can block in
 //!   `poll(2)`/`ppoll(2)` until it is readable instead of polling `try_recv`.
 //!
@@ -45,9 +49,10 @@ use socketcan::{
     SocketOptions, id::FdFlags,
 };
 
-use crate::clock::{MonotonicEpoch, clock_pair};
+use crate::clock::MonotonicEpoch;
 use crate::frame::{CanFrame, FD_LENGTHS, FrameKind};
 use crate::port::{BusEvent, CanPort, PortCounters, PortError, Received, SendError};
+use crate::sys::{RunTime, SO_RXQ_OVFL, recv_with_meta};
 
 /// Accept frames whose id matches `id` under `mask` (SocketCAN `can_filter`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -226,9 +231,6 @@ fn classify(e: &io::Error) -> ErrnoClass {
     classify_errno(e.raw_os_error())
 }
 
-/// `SO_RXQ_OVFL`: every received datagram carries the socket's drop count so far.
-const SO_RXQ_OVFL: libc::c_int = 40;
-
 /// One datagram off the socket, with what its control messages said.
 struct RawRx {
     /// Frame bytes (a classic frame fills the first 16 of them).
@@ -241,66 +243,87 @@ struct RawRx {
     drops: Option<u32>,
 }
 
-/// Control-message buffer, aligned for `cmsghdr`: room for a timespec and a u32 cmsg.
-#[repr(C, align(8))]
-struct ControlBuffer([u8; 128]);
-
 /// `recvmsg` of one frame with its timestamp and drop count; allocation-free.
 /// (socketcan 4 reads the timestamp but not `SO_RXQ_OVFL`, hence libc directly.)
 fn recv_raw(fd: libc::c_int) -> io::Result<RawRx> {
     // SAFETY: canfd_frame is plain data; all-zero is a valid value.
     let mut frame: libc::canfd_frame = unsafe { core::mem::zeroed() };
-    let mut iov = libc::iovec {
-        iov_base: (&mut frame as *mut libc::canfd_frame).cast(),
-        iov_len: core::mem::size_of::<libc::canfd_frame>(),
+    // SAFETY: the slice covers exactly `frame`, which outlives it; canfd_frame is
+    // integers only, so any bytes written through it form a valid value.
+    let buf = unsafe {
+        core::slice::from_raw_parts_mut(
+            (&mut frame as *mut libc::canfd_frame).cast::<u8>(),
+            core::mem::size_of::<libc::canfd_frame>(),
+        )
     };
-    let mut control = ControlBuffer([0; 128]);
-    // SAFETY: msghdr is plain data; all-zero is a valid (empty) value.
-    let mut msg: libc::msghdr = unsafe { core::mem::zeroed() };
-    msg.msg_iov = &mut iov;
-    msg.msg_iovlen = 1;
-    msg.msg_control = control.0.as_mut_ptr().cast();
-    msg.msg_controllen = control.0.len() as _;
-    // SAFETY: msg points at live buffers of the sizes given.
-    let n = unsafe { libc::recvmsg(fd, &mut msg, libc::MSG_DONTWAIT) };
-    if n < 0 {
-        return Err(io::Error::last_os_error());
-    }
-    let mut rx = RawRx {
+    let meta = recv_with_meta(fd, buf)?;
+    Ok(RawRx {
         frame,
-        bytes: n as usize,
-        stamp: None,
-        drops: None,
+        bytes: meta.bytes,
+        stamp: meta.stamp,
+        drops: meta.drops,
+    })
+}
+
+/// Turns one datagram into a frame or bus event (timestamp filled in by the caller).
+fn convert(name: &str, rx: &RawRx) -> Result<Received, PortError> {
+    let raw = &rx.frame;
+    let word = raw.can_id;
+    let len = usize::from(raw.len);
+    if word & libc::CAN_ERR_FLAG != 0 {
+        return Ok(Received::Event {
+            event: BusEvent::from_error_frame(word & libc::CAN_ERR_MASK, &raw.data[..8]),
+            timestamp: Duration::ZERO,
+        });
+    }
+    let id = if word & libc::CAN_EFF_FLAG != 0 {
+        embedded_can::ExtendedId::new(word & libc::CAN_EFF_MASK).map(Id::Extended)
+    } else {
+        embedded_can::StandardId::new((word & libc::CAN_SFF_MASK) as u16).map(Id::Standard)
+    }
+    .expect("masked ids are in range");
+    let malformed = |detail: String| PortError::Malformed {
+        name: name.to_owned(),
+        detail,
     };
-    // SAFETY: the CMSG_* macros walk the control buffer the kernel filled, bounded by
-    // msg_controllen; payloads are read unaligned and only when their length fits.
-    unsafe {
-        let mut cmsg = libc::CMSG_FIRSTHDR(&msg);
-        while !cmsg.is_null() {
-            let len = (*cmsg).cmsg_len as usize;
-            let data = libc::CMSG_DATA(cmsg);
-            let header = libc::CMSG_LEN(0) as usize;
-            if (*cmsg).cmsg_level == libc::SOL_SOCKET {
-                match (*cmsg).cmsg_type {
-                    libc::SCM_TIMESTAMPNS
-                        if len >= header + core::mem::size_of::<libc::timespec>() =>
-                    {
-                        let ts = core::ptr::read_unaligned(data.cast::<libc::timespec>());
-                        rx.stamp = Some(Duration::new(
-                            u64::try_from(ts.tv_sec).unwrap_or(0),
-                            u32::try_from(ts.tv_nsec).unwrap_or(0).min(999_999_999),
-                        ));
-                    }
-                    SO_RXQ_OVFL if len >= header + 4 => {
-                        rx.drops = Some(core::ptr::read_unaligned(data.cast::<u32>()));
-                    }
-                    _ => {}
-                }
-            }
-            cmsg = libc::CMSG_NXTHDR(&msg, cmsg);
+    // Lengths the kernel never hands up (it checks them on send) are refused
+    // rather than cut to fit: a frame is never silently truncated.
+    let frame = match rx.bytes {
+        libc::CANFD_MTU => {
+            // The kernel may carry an FD length between the valid ones; on the wire
+            // it is the next valid length, zero padded.
+            let Some(len) = FD_LENGTHS
+                .iter()
+                .map(|&l| usize::from(l))
+                .find(|&l| l >= len)
+            else {
+                return Err(malformed(format!(
+                    "CAN FD frame of {len} bytes (at most 64)"
+                )));
+            };
+            let flags = libc::c_int::from(raw.flags);
+            CanFrame::fd(id, &raw.data[..len], flags & libc::CANFD_BRS != 0)
+                .map(|f| f.with_esi(flags & libc::CANFD_ESI != 0))
+        }
+        libc::CAN_MTU if len > 8 => {
+            return Err(malformed(format!("CAN frame of {len} bytes (at most 8)")));
+        }
+        libc::CAN_MTU if word & libc::CAN_RTR_FLAG != 0 => CanFrame::remote(id, raw.len),
+        libc::CAN_MTU => CanFrame::classic(id, &raw.data[..len]),
+        n => {
+            return Err(malformed(format!(
+                "datagram of {n} bytes is neither a CAN nor a CAN FD frame"
+            )));
         }
     }
-    Ok(rx)
+    .map_err(|e| PortError::Malformed {
+        name: name.to_owned(),
+        detail: e.to_string(),
+    })?;
+    Ok(Received::Frame {
+        frame,
+        timestamp: Duration::ZERO,
+    })
 }
 
 /// Link state of the port, remembered once the kernel has reported it down.
@@ -315,10 +338,9 @@ enum Link {
 pub struct SocketCanPort {
     name: String,
     sock: Sock,
-    epoch: MonotonicEpoch,
     counters: PortCounters,
     link: Link,
-    last_timestamp: Duration,
+    clock: RunTime,
 }
 
 impl core::fmt::Debug for SocketCanPort {
@@ -357,10 +379,9 @@ impl SocketCanPort {
         Ok(Self {
             name: interface.to_owned(),
             sock,
-            epoch,
             counters: PortCounters::default(),
             link: Link::Up,
-            last_timestamp: Duration::ZERO,
+            clock: RunTime::new(epoch),
         })
     }
 
@@ -428,73 +449,6 @@ impl SocketCanPort {
         }
     }
 
-    /// Converts a kernel `SO_TIMESTAMPNS` stamp (CLOCK_REALTIME) to run time (see the
-    /// module docs).
-    fn run_time(&mut self, stamp: Option<Duration>) -> Duration {
-        let (mono, real) = clock_pair();
-        let t = match stamp {
-            None => self.epoch.since(mono),
-            Some(stamp) => {
-                let age = real.saturating_sub(stamp);
-                self.epoch.since(mono.saturating_sub(age))
-            }
-        };
-        // Kernel stamps come in arrival order; a conversion error of a few µs must not
-        // make a later frame look earlier than the one before.
-        let t = t.max(self.last_timestamp);
-        self.last_timestamp = t;
-        t
-    }
-
-    /// Turns one datagram into a frame or bus event (timestamp filled in by the caller).
-    fn convert(&self, rx: &RawRx) -> Result<Received, PortError> {
-        let raw = &rx.frame;
-        let word = raw.can_id;
-        let len = usize::from(raw.len);
-        if word & libc::CAN_ERR_FLAG != 0 {
-            return Ok(Received::Event {
-                event: BusEvent::from_error_frame(word & libc::CAN_ERR_MASK, &raw.data[..8]),
-                timestamp: Duration::ZERO,
-            });
-        }
-        let id = if word & libc::CAN_EFF_FLAG != 0 {
-            embedded_can::ExtendedId::new(word & libc::CAN_EFF_MASK).map(Id::Extended)
-        } else {
-            embedded_can::StandardId::new((word & libc::CAN_SFF_MASK) as u16).map(Id::Standard)
-        }
-        .expect("masked ids are in range");
-        let frame = match rx.bytes {
-            libc::CANFD_MTU => {
-                // The kernel may carry an FD length between the valid ones; on the wire
-                // it is the next valid length, zero padded.
-                let len = FD_LENGTHS
-                    .iter()
-                    .map(|&l| usize::from(l))
-                    .find(|&l| l >= len)
-                    .unwrap_or(64);
-                let flags = libc::c_int::from(raw.flags);
-                CanFrame::fd(id, &raw.data[..len], flags & libc::CANFD_BRS != 0)
-                    .map(|f| f.with_esi(flags & libc::CANFD_ESI != 0))
-            }
-            libc::CAN_MTU if word & libc::CAN_RTR_FLAG != 0 => CanFrame::remote(id, raw.len.min(8)),
-            libc::CAN_MTU => CanFrame::classic(id, &raw.data[..len.min(8)]),
-            n => {
-                return Err(PortError::Malformed {
-                    name: self.name.clone(),
-                    detail: format!("datagram of {n} bytes is neither a CAN nor a CAN FD frame"),
-                });
-            }
-        }
-        .map_err(|e| PortError::Malformed {
-            name: self.name.clone(),
-            detail: e.to_string(),
-        })?;
-        Ok(Received::Frame {
-            frame,
-            timestamp: Duration::ZERO,
-        })
-    }
-
     fn write(&self, frame: &CanFrame) -> Result<io::Result<()>, SendError> {
         let unsupported = |reason| SendError::Unsupported {
             frame: *frame,
@@ -555,11 +509,11 @@ impl CanPort for SocketCanPort {
         self.check_link()?;
         match recv_raw(self.sock.raw_fd()) {
             Ok(raw) => {
-                let timestamp = self.run_time(raw.stamp);
+                let timestamp = self.clock.of(raw.stamp);
                 if let Some(drops) = raw.drops {
                     self.counters.rx_dropped = u64::from(drops);
                 }
-                let mut rx = self.convert(&raw)?;
+                let mut rx = convert(&self.name, &raw)?;
                 match &mut rx {
                     Received::Frame { timestamp: t, .. } => {
                         *t = timestamp;
@@ -639,6 +593,64 @@ mod tests {
         let f = IdFilter::standard(0x100, 0x700).inverted().to_kernel();
         let raw: &libc::can_filter = f.as_ref();
         assert_eq!(raw.can_id, 0x100 | libc::CAN_INV_FILTER);
+    }
+
+    fn raw(can_id: u32, len: u8, bytes: usize) -> RawRx {
+        // SAFETY: canfd_frame is plain data; all-zero is a valid value.
+        let mut frame: libc::canfd_frame = unsafe { core::mem::zeroed() };
+        frame.can_id = can_id;
+        frame.len = len;
+        frame.data = [0xA5; 64];
+        RawRx {
+            frame,
+            bytes,
+            stamp: None,
+            drops: None,
+        }
+    }
+
+    #[test]
+    fn datagrams_become_frames_bit_exact_or_malformed_never_truncated() {
+        let frame = |rx: &RawRx| match convert("vcan9", rx) {
+            Ok(Received::Frame { frame, .. }) => frame,
+            other => panic!("{other:?}"),
+        };
+        let f = frame(&raw(0x123, 8, libc::CAN_MTU));
+        assert_eq!(
+            (f.raw_id(), f.kind(), f.data()),
+            (0x123, FrameKind::Classic, &[0xA5; 8][..])
+        );
+        let f = frame(&raw(0x123 | libc::CAN_RTR_FLAG, 5, libc::CAN_MTU));
+        assert_eq!((f.kind(), f.len()), (FrameKind::Remote, 5));
+        let f = frame(&raw(0x1ABCDEF | libc::CAN_EFF_FLAG, 64, libc::CANFD_MTU));
+        assert!(f.is_extended() && f.is_fd() && f.len() == 64);
+        // A length between the FD lengths is the next one, as on the wire.
+        assert_eq!(frame(&raw(0x10, 10, libc::CANFD_MTU)).len(), 12);
+        for (rx, want) in [
+            (
+                raw(0x123, 9, libc::CAN_MTU),
+                "CAN frame of 9 bytes (at most 8)",
+            ),
+            (
+                raw(0x123 | libc::CAN_RTR_FLAG, 15, libc::CAN_MTU),
+                "CAN frame of 15 bytes (at most 8)",
+            ),
+            (
+                raw(0x123, 65, libc::CANFD_MTU),
+                "CAN FD frame of 65 bytes (at most 64)",
+            ),
+            (
+                raw(0x123, 8, 20),
+                "datagram of 20 bytes is neither a CAN nor a CAN FD frame",
+            ),
+        ] {
+            match convert("vcan9", &rx) {
+                Err(PortError::Malformed { name, detail }) => {
+                    assert_eq!((name.as_str(), detail.as_str()), ("vcan9", want));
+                }
+                other => panic!("{want}: {other:?}"),
+            }
+        }
     }
 
     #[test]

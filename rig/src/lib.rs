@@ -21,7 +21,6 @@ pub mod error;
 pub mod files;
 pub mod gateway_run;
 pub mod inputs;
-pub mod loopback;
 pub mod plant_run;
 pub mod rt;
 pub mod run;

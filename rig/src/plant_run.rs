@@ -29,7 +29,8 @@ pub enum PlantPort {
     Can(String),
     /// The simulated bus, in virtual time, at this bit rate [bit/s].
     Sim(u32),
-    /// A UDP socket on 127.0.0.1 in wall time (timing benchmarks on hosts without CAN).
+    /// A UDP socket on 127.0.0.1 in wall time that hears its own frames
+    /// ([`can_port::LoopbackPort::looped`]; timing benchmarks on hosts without CAN).
     Loopback,
 }
 
@@ -196,7 +197,8 @@ pub fn run_plant(
         }
         PlantPort::Loopback => {
             let mut clock = WallClock::new();
-            let mut p = crate::loopback::UdpLoopbackPort::open(clock.epoch())?;
+            let mut p = can_port::LoopbackPort::looped(clock.epoch())
+                .map_err(|e| RigError::port("loopback", e))?;
             let r = plant.run(&mut clock, &mut p, periods, records, stop);
             (r, p.counters(), None)
         }

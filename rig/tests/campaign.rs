@@ -35,17 +35,15 @@
 //! What only the command line does (arguments, exit statuses, signals, the progress
 //! line, stdout) is tested in bench/tests/campaign_cli.rs.
 
-mod common;
-
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use common::*;
 use fault_scripts::Script;
 use rig::RigSetup;
 use rig::campaign::CampaignRun;
 use rig::campaign::shard::{self, ShardSpec};
 use rig::run::Mode;
+use test_support::campaign_files::*;
 
 const SMALL: &str = r#"name = "test_small"
 maneuver = "iso7401_step"

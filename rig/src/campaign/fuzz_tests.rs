@@ -10,12 +10,7 @@ use proptest::prelude::*;
 
 use super::file::load_campaign;
 
-// The mutator is rt-plant's test helper (the bench crate has no test library to
-// share it through).
-#[path = "../../../rt-plant/tests/mutate/mod.rs"]
-mod mutate;
-
-use mutate::{cases, location, location_in_text, mutations, no_panic, rig_dbc};
+use test_support::mutate::{self, cases, location, location_in_text, mutations, no_panic, rig_dbc};
 
 /// The shipped campaigns but the paper's 1310-point one (the same shape as c1_delay;
 /// parsing its scripts in every case would make the property slow).

@@ -1,7 +1,7 @@
-//! Readers of a campaign's output files, shared by the campaign tests: results.csv as
-//! rows, the loss maps as matrices, the files of a folder, summary.json without its
-//! timing fields, and a small XML well-formedness check for the SVG maps.
-#![allow(dead_code)]
+//! Readers of a campaign's output files, for the campaign tests of the library and of
+//! the command line: results.csv as rows, the loss maps as matrices, the files of a
+//! folder, summary.json without its timing fields, and a small XML well-formedness
+//! check for the SVG maps.
 
 use std::path::{Path, PathBuf};
 
@@ -9,7 +9,7 @@ use serde_json::Value;
 
 /// A fresh temporary folder for one test.
 pub fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("rig_campaign_{}_{name}", std::process::id()));
+    let dir = std::env::temp_dir().join(format!("campaign_test_{}_{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).expect("temp dir");
     dir
@@ -46,6 +46,7 @@ pub fn read_rows(dir: &Path) -> (String, Vec<Vec<(String, String)>>) {
     (text, rows)
 }
 
+/// The cell of `key` in a row.
 pub fn cell<'a>(row: &'a [(String, String)], key: &str) -> &'a str {
     row.iter()
         .find(|(k, _)| k == key)
@@ -53,12 +54,14 @@ pub fn cell<'a>(row: &'a [(String, String)], key: &str) -> &'a str {
         .unwrap_or_else(|| panic!("no column {key}"))
 }
 
+/// The cell of `key` as a number.
 pub fn num(row: &[(String, String)], key: &str) -> f64 {
     let v = cell(row, key);
     v.parse()
         .unwrap_or_else(|e| panic!("column {key} = {v:?} is not a number: {e}"))
 }
 
+/// results.csv's loss columns, in the paper's order.
 pub const LOSS_COLUMNS: [&str; 4] = [
     "max_yaw_rate_loss_pct",
     "max_sideslip_loss_pct",
@@ -66,6 +69,7 @@ pub const LOSS_COLUMNS: [&str; 4] = [
     "max_lateral_acceleration_loss_pct",
 ];
 
+/// The largest loss magnitude of a row [%].
 pub fn largest_loss(row: &[(String, String)]) -> f64 {
     LOSS_COLUMNS
         .iter()
@@ -103,8 +107,10 @@ pub fn summary_without_timing(dir: &Path) -> Value {
 }
 
 /// A loss map CSV: (x values, y values, cells[y][x]).
+/// A loss map: (x values, y values, cells[y][x]; `None` not run).
 pub type Matrix = (Vec<String>, Vec<String>, Vec<Vec<Option<f64>>>);
 
+/// Reads a loss map CSV.
 pub fn read_map(path: &Path) -> Matrix {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{path:?}: {e}"));
     let mut lines = text.lines();
@@ -229,22 +235,27 @@ pub fn check_xml(text: &str) -> Vec<String> {
     names
 }
 
-#[test]
-fn xml_checker_refuses_broken_xml() {
-    assert_eq!(
-        check_xml("<svg a=\"1\"><g><title>x &amp; y</title></g></svg>").len(),
-        3
-    );
-    for broken in [
-        "<svg><g></svg>",
-        "<svg a=1></svg>",
-        "<svg><title>a & b</title></svg>",
-        "<svg></svg><svg></svg>",
-        "<svg a=\"1\" a=\"2\"></svg>",
-    ] {
-        assert!(
-            std::panic::catch_unwind(|| check_xml(broken)).is_err(),
-            "accepted {broken}"
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn xml_checker_refuses_broken_xml() {
+        assert_eq!(
+            check_xml("<svg a=\"1\"><g><title>x &amp; y</title></g></svg>").len(),
+            3
         );
+        for broken in [
+            "<svg><g></svg>",
+            "<svg a=1></svg>",
+            "<svg><title>a & b</title></svg>",
+            "<svg></svg><svg></svg>",
+            "<svg a=\"1\" a=\"2\"></svg>",
+        ] {
+            assert!(
+                std::panic::catch_unwind(|| check_xml(broken)).is_err(),
+                "accepted {broken}"
+            );
+        }
     }
 }

@@ -1,11 +1,11 @@
 //! Mutations of valid text files for the fuzz properties: byte flips, truncation,
 //! insertion of TOML-significant text, duplicated and deleted lines, and numbers
-//! replaced by huge, NaN, infinite, negative or zero ones.
+//! replaced by huge, NaN, infinite, negative or zero ones; and the checks the
+//! properties make of what a loader said about the result (a `file:line:column`
+//! location inside the text, no panic).
 //!
-//! Shared by rt-plant/tests/fuzz_inputs.rs and bench/src/campaign/fuzz_tests.rs
-//! (included there by path: the bench crate has no test library of its own), and by
-//! rt-plant/tests/fuzz_frames.rs for [`cases`]; each uses part of it.
-#![allow(dead_code)]
+//! Used by rt-plant's fuzz targets (tests/fuzz_inputs.rs, tests/fuzz_frames.rs) and
+//! bench's campaign-file fuzzing.
 
 use std::sync::OnceLock;
 
@@ -19,10 +19,20 @@ pub fn cases(default: u32) -> u32 {
         .unwrap_or(default)
 }
 
+/// The rig's DBC file (deploy/rig/bench.dbc), as embedded.
+pub const RIG_DBC: &str = include_str!("../../deploy/rig/bench.dbc");
+
 /// The rig DBC, parsed once per test binary.
+///
+/// Panics if the embedded file does not parse: it is a fixture of this repository,
+/// and `rt-plant`'s own tests check that it loads.
 pub fn rig_dbc() -> &'static dbc::Dbc {
     static DBC: OnceLock<dbc::Dbc> = OnceLock::new();
-    DBC.get_or_init(rt_plant::ecu::wire::rig_dbc)
+    DBC.get_or_init(|| {
+        dbc::parse(RIG_DBC, "deploy/rig/bench.dbc")
+            .expect("the embedded rig DBC parses")
+            .dbc
+    })
 }
 
 /// Text that means something to a TOML parser, or to the code reading the values.
@@ -279,4 +289,44 @@ pub fn no_panic<T>(f: impl FnOnce() -> T) -> Result<T, String> {
 pub fn location_in_text(text: &str, (line, column): (usize, usize)) -> bool {
     let lines: Vec<&str> = text.split('\n').collect();
     line <= lines.len() && column <= lines[line - 1].chars().count() + 1
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_rig_dbc_is_the_deploy_file_with_its_six_messages() {
+        let dbc = rig_dbc();
+        for name in [
+            "SAS_Data",
+            "YRS_Data",
+            "WSS_Data",
+            "VDC_BrakeRequest",
+            "VDC_Status",
+            "ABS_Status",
+        ] {
+            assert!(dbc.message_by_name(name).is_some(), "{name} missing");
+        }
+        assert!(std::ptr::eq(dbc, rig_dbc()), "parsed once");
+    }
+
+    #[test]
+    fn mutations_edit_as_described() {
+        let edits = [Mutation::Truncate { at: 3 }];
+        assert_eq!(apply("abcdef", &edits), "abc");
+        let edits = [Mutation::Insert { at: 1, what: "[[" }];
+        assert_eq!(apply("ab", &edits), "a[[b");
+        let edits = [Mutation::DeleteLine { line: 0 }];
+        assert_eq!(apply("a = 1\nb = 2\n", &edits), "b = 2\n");
+        let edits = [Mutation::Number {
+            nth: 1,
+            with: "nan",
+        }];
+        assert_eq!(apply("x = 1\ny = 2.5\n", &edits), "x = 1\ny = nan\n");
+        assert!(location_in_text("a\nbc", (2, 3)));
+        assert!(!location_in_text("a\nbc", (2, 4)));
+        assert!(!location_in_text("a\nbc", (3, 1)));
+        assert_eq!(no_panic(|| 7), Ok(7));
+    }
 }
