@@ -110,17 +110,26 @@ pub(crate) fn set_int_option(
 /// Turns kernel receive stamps (CLOCK_REALTIME) into run time (since a
 /// [`MonotonicEpoch`]), never going back.
 ///
-/// At each receive it reads both clocks as a tight pair and converts by age:
-/// `age = realtime_now − stamp` (at least zero), then
-/// `timestamp = (monotonic_now − age) − epoch`. This keeps the stamp's precision, is
-/// immune to the offset between the two clocks, and is only wrong if the real-time
-/// clock is stepped between the frame's arrival and its read. A datagram without a
-/// stamp is stamped with the read time.
+/// It reads both clocks as a tight pair now and then (every [`RECALIBRATE_EVERY`]
+/// datagrams) and keeps their offset `realtime − monotonic`; a stamp then converts
+/// with no clock read at all: `timestamp = (stamp − offset) − epoch`. Reading the pair
+/// for every datagram cost three to nine clock reads on the receive path, several
+/// microseconds each where the clocksource is slow (HPET in a VM). The offset moves
+/// only when the real-time clock is stepped (a slew moves both clocks alike); a step
+/// shows for at most the datagrams until the next reading. A datagram without a stamp
+/// is stamped with the read time.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct RunTime {
     epoch: MonotonicEpoch,
     last: Duration,
+    /// `realtime − monotonic` at the last reading of the pair.
+    offset: Option<Duration>,
+    /// Datagrams left before the pair is read again.
+    left: u32,
 }
+
+/// How many stamps convert with one reading of the clock pair.
+pub(crate) const RECALIBRATE_EVERY: u32 = 256;
 
 impl RunTime {
     /// A converter onto `epoch`'s axis.
@@ -128,17 +137,33 @@ impl RunTime {
         Self {
             epoch,
             last: Duration::ZERO,
+            offset: None,
+            left: 0,
         }
     }
 
-    /// The run time of a datagram stamped `stamp`, read now.
+    /// The run time of a datagram stamped `stamp` (`None`: now).
     pub fn of(&mut self, stamp: Option<Duration>) -> Duration {
-        let (mono, real) = clock_pair();
-        let t = match stamp {
-            None => self.epoch.since(mono),
-            Some(stamp) => {
-                let age = real.saturating_sub(stamp);
-                self.epoch.since(mono.saturating_sub(age))
+        let t = match (stamp, self.offset) {
+            (Some(stamp), Some(offset)) if self.left > 0 => {
+                self.left -= 1;
+                self.epoch.since(stamp.saturating_sub(offset))
+            }
+            _ => {
+                let (mono, real) = clock_pair();
+                self.offset = Some(real.saturating_sub(mono));
+                self.left = RECALIBRATE_EVERY;
+                let now = self.epoch.since(mono);
+                // A stamp from the future (the real-time clock stepped back since it
+                // was taken) reads as now; so does a `last` left ahead of now by one.
+                self.last = self.last.min(now);
+                match stamp {
+                    None => now,
+                    Some(stamp) => {
+                        let age = real.saturating_sub(stamp);
+                        self.epoch.since(mono.saturating_sub(age))
+                    }
+                }
             }
         };
         // Kernel stamps come in arrival order; a conversion error of a few µs must not
@@ -166,5 +191,33 @@ mod tests {
         // A stamp an hour old maps an hour back, but never before the last one.
         let c = rt.of(Some(real.saturating_sub(Duration::from_secs(3600))));
         assert_eq!(c, b);
+    }
+
+    #[test]
+    fn stamps_convert_by_the_kept_offset_between_readings() {
+        let epoch = MonotonicEpoch::now();
+        let mut rt = RunTime::new(epoch);
+        let (mono, real) = clock_pair();
+        let first = rt.of(Some(real));
+        let since = |m: Duration| epoch.since(m);
+        // The first stamp reads the pair; it is about now.
+        assert!(first.abs_diff(since(mono)) < Duration::from_millis(50));
+        // The next ones convert by the offset alone, exactly 1 ms apart as stamped.
+        let second = rt.of(Some(real + Duration::from_millis(1)));
+        let third = rt.of(Some(real + Duration::from_millis(2)));
+        assert_eq!(third - second, Duration::from_millis(1));
+        // A stamp from the future does not drag later ones there past the next reading
+        // of the pair (at the latest after RECALIBRATE_EVERY datagrams, or a datagram
+        // without a stamp).
+        for _ in 0..10 {
+            rt.of(Some(real + Duration::from_secs(3600)));
+        }
+        rt.of(None);
+        let (mono, real) = clock_pair();
+        let after = rt.of(Some(real));
+        assert!(
+            after.abs_diff(since(mono)) < Duration::from_millis(50),
+            "{after:?}"
+        );
     }
 }

@@ -4,10 +4,12 @@
 #
 #   tests/bench/gateway-latency        (host wrapper: builds bench, boots the VM with this)
 #
-# (a) latency vcan0 -> vcan1 of `cangw -A -s vcan0 -d vcan1 -e`, and (b) of
-#     `bench gateway --b1 vcan0 --b2 vcan1` with an empty script (pass-through), both from
-#     the kernel receive stamps candump prints for the same frame on both interfaces,
-#     same cangen frame pattern; ROUNDS rounds of a then b, pooled.
+# (a) latency vcan0 -> vcan1 of `cangw -A -s vcan0 -d vcan1 -e`, (b) of
+#     `bench gateway --b1 vcan0 --b2 vcan1` with an empty script (pass-through), blocking
+#     in ppoll (the default), and (s) of the same spinning (SPIN_ARGS, default
+#     `--poll-us 0 --rt-priority 50 --cpu 1`, with cangen kept on CPU 0), all from the
+#     kernel receive stamps candump prints for the same frame on both interfaces, same
+#     cangen frame pattern; ROUNDS rounds of a, b, s, pooled.
 # (c) loss at full 1 Mbit/s load: LOAD_RATE frames/s of 8-byte standard frames for
 #     LOAD_S seconds, played by canplayer into vcan0, our gateway forwarding to vcan1;
 #     frames counted on vcan1 by candump -d (sequence numbers in the payload) and by
@@ -16,8 +18,8 @@
 # Environment: FRAMES per latency round (default 500), GAP_MS between them (2),
 # ROUNDS (4; interleaved, so both see the same host-load windows), LOAD_S (60; 0
 # skips c), LOAD_RATE (9009), BENCH (/bin/bench), GATEWAY_ARGS (extra options for our
-# gateway, e.g. "--rt-priority 50"), GEN_CPU (pin cangen to this CPU, for both
-# gateways).
+# gateway, e.g. "--rt-priority 50"), SPIN_ARGS (the spinning gateway's options), GEN_CPU
+# (pin cangen to this CPU, for a and b).
 # Prints `RESULT key=value` lines on stdout; exits non-zero when a part could not run.
 set -eu
 frames="${FRAMES:-500}"
@@ -27,6 +29,7 @@ load_s="${LOAD_S:-60}"
 rate="${LOAD_RATE:-9009}"
 bench="${BENCH:-/bin/bench}"
 extra="${GATEWAY_ARGS:-}"
+spin_args="${SPIN_ARGS:---poll-us 0 --rt-priority 50 --cpu 1}"
 pin=""
 [ -n "${GEN_CPU:-}" ] && pin="taskset $((1 << GEN_CPU))"
 work=/tmp/gwbench
@@ -38,11 +41,12 @@ echo 'version = 1' >"$work/empty.toml"
 echo 33554432 >/proc/sys/net/core/rmem_max
 echo 16777216 >/proc/sys/net/core/rmem_default
 
-# Starts our gateway in the background (pid in $gw) and waits for its start line.
+# Starts our gateway in the background (pid in $gw) with options $2 (default the
+# GATEWAY_ARGS) and waits for its start line.
 start_gateway() {
   # shellcheck disable=SC2086
   "$bench" gateway --b1 vcan0 --b2 vcan1 --script "$work/empty.toml" \
-    --summary "$work/$1.summary.json" $extra >"$work/$1.stdout" 2>"$work/$1.stderr" &
+    --summary "$work/$1.summary.json" ${2:-$extra} >"$work/$1.stdout" 2>"$work/$1.stderr" &
   gw=$!
   n=0
   until grep -q 'gateway: B1' "$work/$1.stderr" 2>/dev/null; do
@@ -99,23 +103,33 @@ while [ "$r" -le "$rounds" ]; do
   start_gateway "ours-$r"
   measure "ours-$r"
   stop_gateway "ours-$r"
+  start_gateway "spin-$r" "$spin_args"
+  gen_pin="$pin"
+  pin="taskset 1"
+  measure "spin-$r"
+  pin="$gen_pin"
+  stop_gateway "spin-$r"
   r=$((r + 1))
 done
 cangw_stats=$(stats "$work"/cangw-*.us)
 ours_stats=$(stats "$work"/ours-*.us)
+spin_stats=$(stats "$work"/spin-*.us)
 echo "RESULT latency_cangw_us $cangw_stats"
 echo "RESULT latency_ours_us $ours_stats"
+echo "RESULT latency_spin_us $spin_stats ($spin_args)"
 # How the tails are spread over time: runs of consecutive slow frames are the guest
 # being descheduled by the host, a lone slow frame a missed wake-up.
-for who in cangw ours; do
+for who in cangw ours spin; do
   cat "$work/$who"-*.us | awk -v who="$who" '
     $1 > 1000 { slow++; if (prev) run++ ; prev = 1; next } { prev = 0 }
     END { printf "RESULT latency_tail_%s over_1ms=%d of_which_right_after_another=%d\n", who, slow, run }'
 done
 get() { echo "$2" | tr ' ' '\n' | sed -n "s/^$1=//p"; }
 awk -v c50="$(get p50 "$cangw_stats")" -v c99="$(get p99 "$cangw_stats")" \
-    -v o50="$(get p50 "$ours_stats")" -v o99="$(get p99 "$ours_stats")" 'BEGIN {
+    -v o50="$(get p50 "$ours_stats")" -v o99="$(get p99 "$ours_stats")" \
+    -v s50="$(get p50 "$spin_stats")" -v s99="$(get p99 "$spin_stats")" 'BEGIN {
   printf "RESULT latency_ratio p50=%.2f p99=%.2f\n", o50 / c50, o99 / c99
+  printf "RESULT latency_ratio_spin p50=%.2f p99=%.2f\n", s50 / c50, s99 / c99
 }'
 # Our gateway's own view of the last round (receive stamp to send, log2 buckets).
 sed -n 's/^forwarding latency/RESULT ours_self_reported forwarding latency/p; s/^clock: /RESULT guest_clock /p' \

@@ -272,7 +272,8 @@ pub struct RunOptions {
     pub until: Option<Duration>,
     /// Longest wait between steps: with an event-driven clock the bound on noticing a
     /// stop request on a silent bus; with a clock that watches nothing, the polling
-    /// period; zero spins.
+    /// period. Zero spins: the loop steps again at once without waiting at all (a
+    /// wall clock only: a virtual clock would never move).
     pub max_sleep: Duration,
     /// Longest wait while frames wait in a backlog for room in a transmit queue (the
     /// socket does not say when room comes back).
@@ -587,6 +588,11 @@ impl<P1: CanPort, P2: CanPort> Gateway<P1, P2> {
                 return Ok(RunEnd::Elapsed);
             }
             self.step_ready(now, ready, sink)?;
+            if options.max_sleep.is_zero() {
+                // Spinning: no system call between steps; every port is read each time.
+                ready = Ready::ALL;
+                continue;
+            }
             let mut sleep = options.max_sleep;
             if self.backlog.iter().any(|b| !b.is_empty()) {
                 sleep = sleep.min(options.backlog_retry);
