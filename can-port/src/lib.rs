@@ -28,6 +28,8 @@ pub mod clock;
 pub mod e2e;
 pub mod frame;
 #[cfg(target_os = "linux")]
+pub mod link;
+#[cfg(target_os = "linux")]
 pub mod loopback;
 #[cfg(target_os = "linux")]
 pub mod poll_clock;

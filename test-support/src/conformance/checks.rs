@@ -6,8 +6,8 @@ use can_port::frame::FD_LENGTHS;
 use can_port::{BusEvent, CanFrame, ControllerFlags, ErrorClasses, Received, SendError};
 
 use super::tracked::{
-    Tracked, assert_quiet, assert_same_frames, assert_stamped_since, describe, frames, receive,
-    receive_until_quiet, send_all,
+    Tracked, assert_quiet, assert_same_frames, assert_stamped_since, describe, frames,
+    is_overflow_report, receive, receive_or_overflow, receive_until_quiet, send_all,
 };
 use super::{Harness, Outcome, TxQueue};
 
@@ -60,11 +60,40 @@ fn open<H: Harness>(h: &mut H) -> (Tracked<H::Port>, Tracked<H::Port>) {
 /// Sends `sent` on a fresh pair and checks the receiver gets exactly those frames,
 /// bit-exact and in order, stamped between the first send and now, and nothing more;
 /// the sender gets nothing back; the counters say so.
+///
+/// On a backend whose receiving controller reports the frames its FIFO lost, such a
+/// report (the loss said, not silent) repeats the round trip, up to five times.
 fn round_trip<H: Harness>(h: &mut H, what: &str, sent: &[CanFrame]) {
-    let (mut tx, mut rx) = open(h);
-    let t0 = h.now();
-    send_all(h, &mut tx, sent);
-    let got = receive(h, &mut rx, sent.len(), what);
+    let attempts = if h.capabilities().reports_overflow {
+        5
+    } else {
+        1
+    };
+    for attempt in 1..=attempts {
+        let (mut tx, mut rx) = open(h);
+        let t0 = h.now();
+        send_all(h, &mut tx, sent);
+        match receive_or_overflow(h, &mut rx, sent.len(), what) {
+            Ok(got) => return check_round_trip(h, what, sent, (tx, rx), t0, got),
+            Err(()) if attempt < attempts => continue,
+            Err(()) => panic!(
+                "{}: {what}: the receiving controller reported lost frames in each of \
+                 {attempts} tries",
+                rx.who()
+            ),
+        }
+    }
+}
+
+/// The checks of [`round_trip`] on what arrived.
+fn check_round_trip<H: Harness>(
+    h: &mut H,
+    what: &str,
+    sent: &[CanFrame],
+    (mut tx, mut rx): (Tracked<H::Port>, Tracked<H::Port>),
+    t0: Duration,
+    got: Vec<Received>,
+) {
     let who = rx.who();
     assert_same_frames(&who, what, sent, &frames(&who, &got));
     assert_stamped_since(h, &who, &got, t0);
@@ -85,13 +114,14 @@ fn round_trip<H: Harness>(h: &mut H, what: &str, sent: &[CanFrame]) {
 /// remote and (where offered) FD mixed, each numbered in its payload.
 pub fn burst_keeps_send_order<H: Harness>(h: &mut H) -> Outcome {
     let with_fd = h.capabilities().fd;
+    let with_remote = h.capabilities().remote;
     let sent: Vec<CanFrame> = (0..48u32)
         .map(|seq| {
             let raw = 0x700 - seq * 0x20;
             let extended = seq % 3 == 1;
             let number = [seq as u8, 0xC3, (seq * 7) as u8];
             match seq % 4 {
-                2 => remote(raw, extended, (seq % 9) as u8),
+                2 if with_remote => remote(raw, extended, (seq % 9) as u8),
                 3 if with_fd => {
                     let mut data = vec![0x5A; 12];
                     data[..3].copy_from_slice(&number);
@@ -125,6 +155,9 @@ pub fn classic_frames_are_bit_exact<H: Harness>(h: &mut H) -> Outcome {
 /// Remote frames keep their requested DLC 0..=8 (and carry no payload), with
 /// standard and extended ids; a data frame of the same id stays a data frame.
 pub fn remote_frames_keep_their_dlc<H: Harness>(h: &mut H) -> Outcome {
+    if !h.capabilities().remote {
+        return Outcome::NotOffered("the backend does not carry remote frames whole");
+    }
     let mut sent = Vec::new();
     for (raw, extended) in [
         (0x7FF, false),
@@ -361,11 +394,20 @@ pub fn full_queue_is_refused_counted_and_loses_nothing<H: Harness>(h: &mut H) ->
     }
     let who = rx.who();
     let mut position = 0usize;
+    let mut overflow_events = 0usize;
+    let mut frames_got = 0usize;
     for item in &got {
         let frame = match item {
             Received::Frame { frame, .. } => *frame,
+            Received::Event { .. }
+                if h.capabilities().reports_overflow && is_overflow_report(item) =>
+            {
+                overflow_events += 1;
+                continue;
+            }
             Received::Event { .. } => panic!("{who}: unexpected {}", describe(item)),
         };
+        frames_got += 1;
         let seq = <[u8; 4]>::try_from(frame.data())
             .ok()
             .map(u32::from_le_bytes)
@@ -382,13 +424,23 @@ pub fn full_queue_is_refused_counted_and_loses_nothing<H: Harness>(h: &mut H) ->
         }
     }
     let dropped = rx.counters().rx_dropped;
-    assert_eq!(
-        got.len() as u64 + dropped,
-        accepted.len() as u64,
-        "{who}: {} frames accepted, {} received and {dropped} counted as dropped",
-        accepted.len(),
-        got.len()
-    );
+    let accounted = frames_got as u64 + dropped;
+    if overflow_events > 0 {
+        // The controller lost frames in its own FIFO and said so: every frame is
+        // received or stands behind one of its overflow reports, none is extra.
+        assert!(
+            accounted < accepted.len() as u64,
+            "{who}: {overflow_events} overflow reports, yet every frame arrived"
+        );
+    } else {
+        assert_eq!(
+            accounted,
+            accepted.len() as u64,
+            "{who}: {} frames accepted, {frames_got} received and {dropped} counted as \
+             dropped, and no overflow reported",
+            accepted.len(),
+        );
+    }
     Outcome::Passed
 }
 

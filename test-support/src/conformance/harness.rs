@@ -230,7 +230,6 @@ impl Harness for LoopbackHarness {
 /// The opening functions panic when an interface cannot be opened: the tests run in
 /// the VM of `deploy/vcan-vm/run-tests`, which has vcan0 and vcan1 up.
 #[cfg(target_os = "linux")]
-#[derive(Debug)]
 pub struct SocketCanHarness {
     sender: String,
     receiver: String,
@@ -238,6 +237,20 @@ pub struct SocketCanHarness {
     capabilities: Capabilities,
     cansend_events: bool,
     clock: WallClock,
+    /// Called before each fresh pair (real controllers: reset and bring up again).
+    fresh: Option<Box<dyn FnMut()>>,
+}
+
+#[cfg(target_os = "linux")]
+impl std::fmt::Debug for SocketCanHarness {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SocketCanHarness")
+            .field("sender", &self.sender)
+            .field("receiver", &self.receiver)
+            .field("capabilities", &self.capabilities)
+            .field("fresh", &self.fresh.is_some())
+            .finish()
+    }
 }
 
 #[cfg(target_os = "linux")]
@@ -272,7 +285,16 @@ impl SocketCanHarness {
             capabilities,
             cansend_events: true,
             clock: WallClock::new(),
+            fresh: None,
         }
+    }
+
+    /// Calls `fresh` before opening each pair, so every check starts on controllers in
+    /// a known state (the hwcan VM resets its emulated controllers, whose receive FIFO
+    /// one bad frame can leave garbled, and brings them up again).
+    pub fn with_fresh_controllers(mut self, fresh: impl FnMut() + 'static) -> Self {
+        self.fresh = Some(Box::new(fresh));
+        self
     }
 
     /// Declares that this harness cannot raise bus events (the events check is then
@@ -322,6 +344,9 @@ impl Harness for SocketCanHarness {
     }
 
     fn open_pair(&mut self) -> (SocketCanPort, SocketCanPort) {
+        if let Some(fresh) = self.fresh.as_mut() {
+            fresh();
+        }
         (
             self.open(&self.sender, false),
             self.open(&self.receiver, false),

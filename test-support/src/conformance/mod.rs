@@ -102,6 +102,20 @@ pub struct Capabilities {
     pub quiet: Duration,
     /// The step of the suite's polling loops (how much time one `pass` lets go by).
     pub poll_step: Duration,
+    /// Time let pass between the frames of a burst (zero: back to back). A bus
+    /// emulated without bit timing (qemu's) hands a burst over faster than a real bus
+    /// would, and the receiving controller's small FIFO overflows; the gap gives the
+    /// bus a real bus's pace. The flood of the queue check is never paced.
+    pub send_gap: Duration,
+    /// The backend carries remote frames whole. qemu's emulated SJA1000 does not: after
+    /// a remote frame with a DLC above 0 its receive FIFO reads garbled frames and then
+    /// only overruns (seen in the hwcan VM); the remote check is then not offered and
+    /// bursts leave remote frames out.
+    pub remote: bool,
+    /// The receiving controller reports frames its own FIFO lost as a bus event
+    /// (`ControllerFlags::RX_OVERFLOW`) rather than in `rx_dropped`: under a flood such
+    /// an event stands for the frames that are missing.
+    pub reports_overflow: bool,
 }
 
 impl Capabilities {
@@ -115,6 +129,9 @@ impl Capabilities {
             delivery_timeout: Duration::from_secs(1),
             quiet: Duration::from_millis(20),
             poll_step: Duration::from_micros(50),
+            send_gap: Duration::ZERO,
+            remote: true,
+            reports_overflow: false,
         }
     }
 
@@ -128,6 +145,9 @@ impl Capabilities {
             delivery_timeout: Duration::from_secs(2),
             quiet: Duration::from_millis(100),
             poll_step: Duration::from_micros(500),
+            send_gap: Duration::ZERO,
+            remote: true,
+            reports_overflow: false,
         }
     }
 }
@@ -219,6 +239,15 @@ impl Report {
 /// listing every failed check with its message, or returns what passed and what was
 /// not offered.
 pub fn run<H: Harness>(harness: &mut H) -> Report {
+    run_without(harness, &[])
+}
+
+/// [`run`] but for the checks named in `left_out`, each with the reason (an emulated
+/// device's known defect, stated where it is seen); they are reported as not offered.
+pub fn run_without<H: Harness>(
+    harness: &mut H,
+    left_out: &[(&'static str, &'static str)],
+) -> Report {
     let name = harness.name();
     let mut report = Report {
         harness: name.clone(),
@@ -229,6 +258,10 @@ pub fn run<H: Harness>(harness: &mut H) -> Report {
     let all = checks::<H>();
     let total = all.len();
     for check in all {
+        if let Some((_, why)) = left_out.iter().find(|(n, _)| *n == check.name) {
+            report.not_offered.push((check.name, why));
+            continue;
+        }
         // A failed check leaves its ports to be dropped; the next one opens its own.
         match catch_unwind(AssertUnwindSafe(|| (check.run)(harness))) {
             Ok(Outcome::Passed) => report.passed.push(check.name),

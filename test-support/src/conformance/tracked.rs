@@ -157,7 +157,10 @@ pub(crate) fn send_all<H: Harness>(
 ) -> Vec<Duration> {
     let caps = h.capabilities();
     let mut times = Vec::with_capacity(frames.len());
-    for frame in frames {
+    for (i, frame) in frames.iter().enumerate() {
+        if i > 0 && !caps.send_gap.is_zero() {
+            h.pass(caps.send_gap);
+        }
         let first_try = h.now();
         loop {
             let t = h.now();
@@ -222,6 +225,52 @@ pub(crate) fn receive<H: Harness>(
     got
 }
 
+/// Whether `item` is a receiving controller's report that its FIFO lost frames.
+pub(crate) fn is_overflow_report(item: &Received) -> bool {
+    item.event()
+        .and_then(can_port::BusEvent::controller_flags)
+        .is_some_and(|f| f.intersects(can_port::ControllerFlags::RX_OVERFLOW))
+}
+
+/// [`receive`], except that on a backend that [reports
+/// overflow](super::Capabilities::reports_overflow) its overflow reports are taken
+/// out of what arrived; when the `n` items then do not all come, `Err`: frames were
+/// lost and the controller said so (not silent). A report with every frame there
+/// anyway (a controller that flags an overrun it recovered from) is no loss.
+pub(crate) fn receive_or_overflow<H: Harness>(
+    h: &mut H,
+    rx: &mut Tracked<H::Port>,
+    n: usize,
+    what: &str,
+) -> Result<Vec<Received>, ()> {
+    if !h.capabilities().reports_overflow {
+        return Ok(receive(h, rx, n, what));
+    }
+    let caps = h.capabilities();
+    let start = h.now();
+    let mut got = Vec::with_capacity(n);
+    let mut reports = 0usize;
+    while got.len() < n {
+        match rx.recv() {
+            Some(item) if is_overflow_report(&item) => reports += 1,
+            Some(item) => got.push(item),
+            None if h.now().saturating_sub(start) > caps.delivery_timeout => {
+                assert!(
+                    reports > 0,
+                    "{}: {what}: {} of {n} arrived within {:?}; got [{}]",
+                    rx.who(),
+                    got.len(),
+                    caps.delivery_timeout,
+                    got.iter().map(describe).collect::<Vec<_>>().join(", ")
+                );
+                return Err(());
+            }
+            None => h.pass(caps.poll_step),
+        }
+    }
+    Ok(got)
+}
+
 /// Receives whatever comes until nothing has come for the quiet time (bounded by
 /// ten delivery timeouts in all).
 pub(crate) fn receive_until_quiet<H: Harness>(
@@ -256,12 +305,16 @@ pub(crate) fn receive_until_quiet<H: Harness>(
     }
 }
 
-/// Nothing arrives for the quiet time.
+/// Nothing arrives for the quiet time (but an overflow report, on a backend that
+/// [reports overflow](super::Capabilities::reports_overflow)).
 pub(crate) fn assert_quiet<H: Harness>(h: &mut H, port: &mut Tracked<H::Port>, why: &str) {
     let caps = h.capabilities();
     let start = h.now();
     while h.now().saturating_sub(start) < caps.quiet {
         if let Some(item) = port.recv() {
+            if caps.reports_overflow && is_overflow_report(&item) {
+                continue;
+            }
             panic!("{}: {why}, but got {}", port.who(), describe(&item));
         }
         h.pass(caps.poll_step);
